@@ -1,12 +1,14 @@
-//! Neighbour search and one MPS Laplacian on 2D jittered lattices of 1e5 and
-//! 1e6 particles, `r_e = 2.1` and `3.1 l0`: a table of ns per particle.
-//! `cargo bench --bench operators`
+//! Neighbour search, the per-particle adjacency, the radial cache and one MPS
+//! Laplacian and gradient on 2D jittered lattices of 1e5 and 1e6 particles,
+//! `r_e = 2.1` and `3.1 l0`: a table of ns per particle, on the threads rayon
+//! has (`RAYON_NUM_THREADS=1 cargo bench --bench operators` for one core).
 
 use mpsph::geometry::Dim;
 use mpsph::kernels::{weight_by_name, Koshizuka, Weight};
 use mpsph::neighbours::CellList;
 use mpsph::operators::particle_sets::periodic_unit_lattice;
 use mpsph::operators::{gradient, laplacian, MpsOperators};
+use mpsph::pair_list::PairList;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -22,8 +24,9 @@ fn best_of(reps: usize, mut f: impl FnMut()) -> f64 {
 }
 
 fn main() {
-    println!("| N | r_e/l0 | pairs/particle | neighbours ns/particle | (of which binning) | MPS Laplacian ns/particle | (dyn Weight) | MPS gradient ns/particle |");
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("threads: {}", rayon::current_num_threads());
+    println!("| N | r_e/l0 | pairs/particle | neighbours ns/particle | (of which binning) | radial cache | MPS Laplacian ns/particle | (dyn Weight) | (cached radial) | MPS gradient ns/particle |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for n_side in [316usize, 1000] {
         let (domain, x) = periodic_unit_lattice(Dim::Two, n_side, 0.1, 7);
         let n = x.len();
@@ -32,8 +35,8 @@ fn main() {
         for ratio in [2.1, 3.1] {
             let re = ratio * l0;
             let mut cells = CellList::new(&domain, re).unwrap();
-            let mut pairs = Vec::new();
-            let t_nb = best_of(reps, || cells.pairs(&x, &mut pairs).unwrap());
+            let mut pairs = PairList::default();
+            let t_nb = best_of(reps, || cells.pair_list(&x, &mut pairs).unwrap());
             let t_bin = best_of(reps, || cells.rebuild(&x).unwrap());
             // Lattice-like constants are enough for timing.
             let ops = MpsOperators::new(Arc::new(Koshizuka), Dim::Two, re, re, 6.54, 6.54, 1.39 * l0 * l0);
@@ -46,14 +49,18 @@ fn main() {
             let dyn_w: Arc<dyn Weight> = Arc::from(weight_by_name("koshizuka").unwrap());
             let ops_dyn = MpsOperators::new(dyn_w, Dim::Two, re, re, 6.54, 6.54, 1.39 * l0 * l0);
             let t_lap_dyn = best_of(reps, || laplacian(&pairs, &phi, &ops_dyn, &mut lap));
+            let t_cache = best_of(reps, || pairs.cache_radial(&ops_dyn));
+            let t_lap_cached = best_of(reps, || laplacian(&pairs, &phi, &ops_dyn, &mut lap));
             let per = |t: f64| t * 1e9 / n as f64;
             println!(
-                "| {n} | {ratio} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
-                pairs.len() as f64 / n as f64,
+                "| {n} | {ratio} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
+                pairs.pairs.len() as f64 / n as f64,
                 per(t_nb),
                 per(t_bin),
+                per(t_cache),
                 per(t_lap),
                 per(t_lap_dyn),
+                per(t_lap_cached),
                 per(t_grad)
             );
             std::hint::black_box((&lap, &grad));

@@ -1,10 +1,11 @@
 //! Per-phase time of the projection step (issues 4 and 10): Taylor–Green
 //! (periodic, no walls) and the hydrostatic tank (walls, free surface) at
 //! about 10⁴, 10⁵ and 10⁶ particles, a few steps each after one untimed
-//! step, on one rank, and the
+//! step, on one rank, on the threads rayon has (`thr`; RAYON_NUM_THREADS), and the
 //! peak resident memory per particle after each case (the high-water mark of
 //! the process so far, so meaningful for the largest case). Prints a table;
-//! run with `cargo bench --bench step` (about three minutes here).
+//! run with `cargo bench --bench step` (about three minutes here), and
+//! `RAYON_NUM_THREADS=1 cargo bench --bench step` for one core.
 
 use mpsph::petsc::Session;
 use mpsph::scene::{self, Scene};
@@ -30,9 +31,10 @@ fn main() {
         ("hydrostatic.toml", 0.00028, 3),
     ];
     println!(
-        "{:<18} {:>8} {:>6} | {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} | {:>6} {:>8} {:>6} {:>8}",
+        "{:<18} {:>8} {:>3} {:>6} | {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} | {:>6} {:>8} {:>6} {:>8}",
         "scene",
         "N",
+        "thr",
         "steps",
         "neighb",
         "assembly",
@@ -67,9 +69,10 @@ fn main() {
         let per = |x: f64| 1e3 * x / steps as f64;
         let rest = t.total() - t.neighbours - t.ppe_assembly - t.ppe_setup - t.ppe_solve;
         println!(
-            "{:<18} {:>8} {:>6} | {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} | {:>6.1} {:>8.2} {:>5.0}% {:>8.0}",
+            "{:<18} {:>8} {:>3} {:>6} | {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} | {:>6.1} {:>8.2} {:>5.0}% {:>8.0}",
             file.trim_end_matches(".toml"),
             state.len(),
+            rayon::current_num_threads(),
             steps,
             per(t.neighbours),
             per(t.ppe_assembly),

@@ -9,6 +9,7 @@ pub mod kernels;
 pub mod neighbours;
 pub mod operators;
 pub mod output;
+pub mod pair_list;
 pub mod particles;
 pub mod petsc;
 pub mod plot;

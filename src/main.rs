@@ -25,6 +25,11 @@ Parallel runs: mpirun -n K mpsph ... (PETSc distributes the matrix rows).";
 #[derive(Parser, Debug)]
 #[command(name = "mpsph", version, about = "MPS and ISPH incompressible free-surface particle flows, pressure solved by PETSc", after_help = PETSC_HELP)]
 struct Cli {
+    /// Threads per process for the particle stages (neighbours, operators,
+    /// assembly, shifting). Default: RAYON_NUM_THREADS, else every core, shared
+    /// among the MPI ranks of the run. Results are bit-identical for any count.
+    #[arg(long, global = true, value_name = "N")]
+    threads: Option<usize>,
     #[command(subcommand)]
     command: Command,
 }
@@ -83,8 +88,13 @@ enum Command {
 
 /// Runs a command that needs PETSc: starts the session, reports options no
 /// solver read, and on any error in a parallel run aborts every rank.
-fn with_petsc(petsc: &[String], f: impl FnOnce(&Session) -> anyhow::Result<()>) -> anyhow::Result<()> {
+fn with_petsc(
+    petsc: &[String],
+    threads: Option<usize>,
+    f: impl FnOnce(&Session) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
     let session = Session::init(petsc)?;
+    set_threads(threads, session.size())?;
     let result = f(&session);
     if let Err(e) = &result {
         if session.size() > 1 {
@@ -100,19 +110,46 @@ fn with_petsc(petsc: &[String], f: impl FnOnce(&Session) -> anyhow::Result<()>) 
     result
 }
 
+/// Sizes rayon's pool: `--threads`, else `RAYON_NUM_THREADS`, else the
+/// machine's cores divided among `ranks` MPI ranks (at least one each). The
+/// count is also exported as `RAYON_NUM_THREADS`, so that the runs a study
+/// starts inherit it.
+fn set_threads(threads: Option<usize>, ranks: usize) -> anyhow::Result<()> {
+    if threads == Some(0) {
+        anyhow::bail!("--threads must be at least 1 (got 0)");
+    }
+    let from_env = std::env::var("RAYON_NUM_THREADS")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok());
+    let n = match threads.or(from_env).filter(|&n| n > 0) {
+        Some(n) => n,
+        None => {
+            let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+            (cores / ranks.max(1)).max(1)
+        }
+    };
+    std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(n)
+        .build_global()
+        .map_err(|e| anyhow::anyhow!("cannot start {n} threads: {e}"))
+}
+
 fn main() -> ExitCode {
     mpsph::mark_process_start();
     let cli = Cli::parse();
+    let threads = cli.threads;
+    let one_rank = |f: &dyn Fn() -> anyhow::Result<()>| set_threads(threads, 1).and_then(|_| f());
     let result = match cli.command {
-        Command::Poisson { args, petsc } => with_petsc(&petsc, |s| commands::poisson::run(s, &args)),
-        Command::Run { args, petsc } => with_petsc(&petsc, |s| commands::run::run(s, &args).map(|_| ())),
-        Command::Kernels(args) => commands::kernels::run(&args),
-        Command::Consistency(args) => commands::consistency::run(&args),
-        Command::Study { args, petsc } => commands::study::run(&args, &petsc),
-        Command::Compare { args, petsc } => commands::compare::run(&args, &petsc),
-        Command::Resolve { args, petsc } => with_petsc(&petsc, |s| commands::resolve::run(s, &args)),
-        Command::Stress(args) => commands::stress::run(&args),
-        Command::Variants(args) => commands::variants::run(&args),
+        Command::Poisson { args, petsc } => with_petsc(&petsc, threads, |s| commands::poisson::run(s, &args)),
+        Command::Run { args, petsc } => with_petsc(&petsc, threads, |s| commands::run::run(s, &args).map(|_| ())),
+        Command::Kernels(args) => one_rank(&|| commands::kernels::run(&args)),
+        Command::Consistency(args) => one_rank(&|| commands::consistency::run(&args)),
+        Command::Study { args, petsc } => one_rank(&|| commands::study::run(&args, &petsc)),
+        Command::Compare { args, petsc } => one_rank(&|| commands::compare::run(&args, &petsc)),
+        Command::Resolve { args, petsc } => with_petsc(&petsc, threads, |s| commands::resolve::run(s, &args)),
+        Command::Stress(args) => one_rank(&|| commands::stress::run(&args)),
+        Command::Variants(args) => one_rank(&|| commands::variants::run(&args)),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

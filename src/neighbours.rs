@@ -10,6 +10,8 @@
 //! costs no allocation once the particle count has settled.
 
 use crate::geometry::{Dim, Domain, Vec3};
+use crate::pair_list::{PairList, COLOURS};
+use rayon::prelude::*;
 
 /// One interacting pair: `i < j`, `dx = x_j − x_i` (minimum image), `r = |dx| < radius`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -120,6 +122,12 @@ pub struct CellList {
     sorted: Vec<f64>,
     /// Cell of each original particle (scratch of the counting sort).
     cell_of: Vec<u32>,
+    /// Strips of cell rows along the last axis (0: none), see `pair_list`.
+    strips: usize,
+    /// Scratch of `pair_list`: strip bounds, and each strip's pairs before
+    /// they are joined (a second copy of the pairs: memory for speed).
+    strip_starts: Vec<usize>,
+    strip_buffers: Vec<Vec<Pair>>,
 }
 
 impl CellList {
@@ -178,6 +186,19 @@ impl CellList {
             order: Vec::new(),
             sorted: Vec::new(),
             cell_of: Vec::new(),
+            strips: {
+                // As many strips as rows allow, each at least `m` rows high, a
+                // multiple of the colours (see `pair_list`).
+                let (rows, m) = (nc[d - 1], CELLS_PER_RADIUS[d - 2]);
+                let s = rows / m / COLOURS * COLOURS;
+                if s >= COLOURS {
+                    s
+                } else {
+                    0
+                }
+            },
+            strip_starts: Vec::new(),
+            strip_buffers: Vec::new(),
         })
     }
 
@@ -233,11 +254,60 @@ impl CellList {
     pub fn pairs(&mut self, x: &[Vec3], out: &mut Vec<Pair>) -> Result<(), NeighbourError> {
         self.rebuild(x)?;
         out.clear();
+        let mut starts = Vec::new();
         match self.dim {
-            Dim::Two => self.emit_pairs::<2>(out),
-            Dim::Three => self.emit_pairs::<3>(out),
+            Dim::Two => self.emit_pairs::<2>(out, &mut starts),
+            Dim::Three => self.emit_pairs::<3>(out, &mut starts),
         }
         Ok(())
+    }
+
+    /// As `pairs`, into a [`PairList`] with the strips it was emitted in, whose
+    /// loops then run in parallel (see `pair_list`).
+    pub fn pair_list(&mut self, x: &[Vec3], out: &mut PairList) -> Result<(), NeighbourError> {
+        self.rebuild(x)?;
+        out.clear();
+        self.strip_starts.clear();
+        let mut starts = std::mem::take(&mut self.strip_starts);
+        if self.strips >= COLOURS && rayon::current_num_threads() > 1 {
+            // Strips in parallel, each into its own buffer, then joined in order:
+            // the list of the serial emission, bit for bit (one thread emits
+            // directly, saving the copy).
+            let mut buffers = std::mem::take(&mut self.strip_buffers);
+            buffers.resize_with(self.strips, Vec::new);
+            let this = &*self;
+            buffers.par_iter_mut().enumerate().for_each(|(k, buf)| {
+                buf.clear();
+                match this.dim {
+                    Dim::Two => this.emit_rows::<2>(this.strip_rows(k), buf),
+                    Dim::Three => this.emit_rows::<3>(this.strip_rows(k), buf),
+                }
+            });
+            out.pairs.reserve(buffers.iter().map(Vec::len).sum());
+            for (k, buf) in buffers.iter().enumerate() {
+                if k > 0 {
+                    starts.push(out.pairs.len());
+                }
+                out.pairs.extend_from_slice(buf);
+            }
+            self.strip_buffers = buffers;
+        } else {
+            match self.dim {
+                Dim::Two => self.emit_pairs::<2>(&mut out.pairs, &mut starts),
+                Dim::Three => self.emit_pairs::<3>(&mut out.pairs, &mut starts),
+            }
+        }
+        out.set_strips(&starts);
+        self.strip_starts = starts;
+        Ok(())
+    }
+
+    /// The strip of cell row `row` along the last axis, of `strips` strips
+    /// (`row_start(k) = k rows / strips`); `None` without strips.
+    fn strip_of_row(&self, row: usize) -> Option<usize> {
+        let axis = self.dim.d() - 1;
+        let (rows, strips) = (self.nc[axis], self.strips);
+        (strips >= COLOURS).then(|| ((row + 1) * strips - 1) / rows)
     }
 
     /// Calls `f(j, dx, r)` for every particle `j` of the last rebuild with
@@ -261,14 +331,40 @@ impl CellList {
         });
     }
 
-    fn emit_pairs<const D: usize>(&self, out: &mut Vec<Pair>) {
+    /// Emits the pairs into `out`, and into `starts` the first pair of each
+    /// strip after the first: serially, rows in order.
+    fn emit_pairs<const D: usize>(&self, out: &mut Vec<Pair>, starts: &mut Vec<usize>) {
+        let rows = self.nc[D - 1];
+        match self.strip_of_row(0) {
+            Some(_) => {
+                for k in 0..self.strips {
+                    if k > 0 {
+                        starts.push(out.len());
+                    }
+                    self.emit_rows::<D>(self.strip_rows(k), out);
+                }
+            }
+            None => self.emit_rows::<D>(0..rows, out),
+        }
+    }
+
+    /// Rows (cell coordinates along the last axis) of strip `k`.
+    fn strip_rows(&self, k: usize) -> std::ops::Range<usize> {
+        let rows = self.nc[self.dim.d() - 1];
+        k * rows / self.strips..(k + 1) * rows / self.strips
+    }
+
+    /// Emits the pairs of the particles in cell rows `rows` along the last
+    /// axis (y in 2D, z in 3D), in cell order, into `out`.
+    fn emit_rows<const D: usize>(&self, rows: std::ops::Range<usize>, out: &mut Vec<Pair>) {
         let r2max = self.radius * self.radius;
         let mut stencil: Vec<(std::ops::Range<usize>, [f64; 3])> = Vec::with_capacity(50);
         // Candidates of one particle, written unconditionally and kept by advancing
         // the cursor: the accept test is then data, not an unpredictable branch.
         let mut cand: Vec<Candidate<D>> = Vec::new();
-        for cz in 0..self.nc[2] {
-            for cy in 0..self.nc[1] {
+        let (zs, ys) = if D == 3 { (rows, 0..self.nc[1]) } else { (0..1, rows) };
+        for cz in zs {
+            for cy in ys.clone() {
                 for cx in 0..self.nc[0] {
                     let cell = self.flat([cx, cy, cz]);
                     let (s, e) = (self.cell_start[cell] as usize, self.cell_start[cell + 1] as usize);

@@ -537,6 +537,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         .insert("method", &solver.disc.description)?
         .insert("solver", solver.solver_description())?
         .insert("ranks", session.size())?
+        .insert("threads", rayon::current_num_threads())?
         .insert("particles", state.len())?
         .insert("fluid_particles", state.count(Kind::Fluid))?
         .insert("steps", step)?

@@ -1,57 +1,101 @@
 //! Explicit application of pair-coefficient operators. Each function loops
-//! over the pairs once and scatters to both particles; `out` is overwritten.
+//! over the pairs once and scatters to both particles, strip colour by strip
+//! colour in parallel ([`PairList::for_each_pair`]: the same bits whatever
+//! the thread count); `out` is overwritten.
 
 use super::pair_coefficients::PairCoefficients;
 use crate::geometry::Vec3;
 use crate::neighbours::Pair;
+use crate::pair_list::{par_for_each, PairList, Radial};
 
 /// Adds `k(r_ij) s_j t_ij` to `out[i]` and `k(r_ij) s_i t_ji` to `out[j]` for every
 /// pair, where `k` is `g` or `l` and the pair term is symmetric (`t_ji = t_ij`, as
 /// `(φ_j − φ_i)(x_j − x_i)`) or antisymmetric (`t_ji = −t_ij`, as `φ_j − φ_i`).
 #[inline]
 fn scatter<C, T, const SYMMETRIC: bool>(
-    pairs: &[Pair],
+    list: &PairList,
     c: &C,
-    radial: impl Fn(&C, f64) -> f64,
-    term: impl Fn(&Pair) -> T,
+    which: Radial,
+    term: impl Fn(&Pair) -> T + Sync,
     out: &mut [T],
 ) where
     C: PairCoefficients + ?Sized,
-    T: Copy + Default + std::ops::AddAssign + std::ops::SubAssign + std::ops::Mul<f64, Output = T>,
+    T: Copy + Default + Send + std::ops::AddAssign + std::ops::SubAssign + std::ops::Mul<f64, Output = T>,
 {
-    out.fill(T::default());
-    for p in pairs {
-        let (i, j) = (p.i as usize, p.j as usize);
-        let k = radial(c, p.r);
+    par_for_each(out, |_, o| *o = T::default());
+    list.for_each_pair(out, |q, p, oi, oj| {
+        let k = list.radial(q, c, which);
         if k == 0.0 {
-            continue;
+            return;
         }
         let t = term(p) * k;
-        out[i] += t * c.factor(j);
+        *oi += t * c.factor(p.j as usize);
         if SYMMETRIC {
-            out[j] += t * c.factor(i);
+            *oj += t * c.factor(p.i as usize);
         } else {
-            out[j] -= t * c.factor(i);
+            *oj -= t * c.factor(p.i as usize);
         }
-    }
+    });
 }
 
 /// `⟨∇φ⟩_i = Σ_j G_ij (φ_j − φ_i)(x_j − x_i)` (Koshizuka & Oka 1996; docs/MATH.md).
-pub fn gradient<C: PairCoefficients + ?Sized>(pairs: &[Pair], phi: &[f64], c: &C, out: &mut [Vec3]) {
+pub fn gradient<C: PairCoefficients + ?Sized>(list: &PairList, phi: &[f64], c: &C, out: &mut [Vec3]) {
     let term = |p: &Pair| p.dx * (phi[p.j as usize] - phi[p.i as usize]);
-    scatter::<C, Vec3, true>(pairs, c, C::grad_radial, term, out);
+    scatter::<C, Vec3, true>(list, c, Radial::Grad, term, out);
 }
 
 /// `⟨∇·u⟩_i = Σ_j G_ij (u_j − u_i)·(x_j − x_i)`.
-pub fn divergence<C: PairCoefficients + ?Sized>(pairs: &[Pair], u: &[Vec3], c: &C, out: &mut [f64]) {
+pub fn divergence<C: PairCoefficients + ?Sized>(list: &PairList, u: &[Vec3], c: &C, out: &mut [f64]) {
     let term = |p: &Pair| (u[p.j as usize] - u[p.i as usize]).dot(&p.dx);
-    scatter::<C, f64, true>(pairs, c, C::grad_radial, term, out);
+    scatter::<C, f64, true>(list, c, Radial::Grad, term, out);
 }
 
 /// `⟨∇²φ⟩_i = Σ_j L_ij (φ_j − φ_i)` (MPS: Koshizuka & Oka 1996; ISPH: Brookshaw 1985).
-pub fn laplacian<C: PairCoefficients + ?Sized>(pairs: &[Pair], phi: &[f64], c: &C, out: &mut [f64]) {
+pub fn laplacian<C: PairCoefficients + ?Sized>(list: &PairList, phi: &[f64], c: &C, out: &mut [f64]) {
     let term = |p: &Pair| phi[p.j as usize] - phi[p.i as usize];
-    scatter::<C, f64, false>(pairs, c, C::lap_radial, term, out);
+    scatter::<C, f64, false>(list, c, Radial::Lap, term, out);
+}
+
+/// The Laplacian of every velocity component in one pass: component `k`
+/// has the bits of [`laplacian`] of `u[·][k]`.
+pub fn vector_laplacian<C: PairCoefficients + ?Sized>(list: &PairList, u: &[Vec3], c: &C, out: &mut [Vec3]) {
+    let term = |p: &Pair| u[p.j as usize] - u[p.i as usize];
+    scatter::<C, Vec3, false>(list, c, Radial::Lap, term, out);
+}
+
+/// `(δr_i · ∇) u` at each particle in one pass over the pairs: `out[i][k] =
+/// δr_i · ⟨∇u_k⟩_i` with the plain gradient, component `k` of the velocity
+/// gradient summed as [`gradient`] of `u[·][k]` sums it. `grad` is scratch.
+pub fn directional_derivative<C: PairCoefficients + ?Sized>(
+    list: &PairList,
+    u: &[Vec3],
+    dr: &[Vec3],
+    dim: usize,
+    c: &C,
+    grad: &mut [[Vec3; 3]],
+    out: &mut [Vec3],
+) {
+    par_for_each(grad, |_, g| *g = [Vec3::zeros(); 3]);
+    list.for_each_pair(grad, |q, p, gi, gj| {
+        let g = list.radial(q, c, Radial::Grad);
+        if g == 0.0 {
+            return;
+        }
+        let du = u[p.j as usize] - u[p.i as usize];
+        let (fi, fj) = (c.factor(p.i as usize), c.factor(p.j as usize));
+        for k in 0..dim {
+            let t = p.dx * du[k] * g;
+            gi[k] += t * fj;
+            gj[k] += t * fi;
+        }
+    });
+    par_for_each(out, |i, o| {
+        let mut v = Vec3::zeros();
+        for k in 0..dim {
+            v[k] = grad[i][k].dot(&dr[i]);
+        }
+        *o = v;
+    });
 }
 
 /// Koshizuka & Oka's (1996) gradient with `φ_j − φ̂_i`, where `φ̂_i` is the
@@ -60,45 +104,46 @@ pub fn laplacian<C: PairCoefficients + ?Sized>(pairs: &[Pair], phi: &[f64], c: &
 /// first-order error. It is the plain gradient plus `(φ_i − φ̂_i) Σ_j G_ij (x_j − x_i)`
 /// ([`add_pmin_term`]). `phi_min` is scratch of the particle count.
 pub fn gradient_pmin<C: PairCoefficients + ?Sized>(
-    pairs: &[Pair],
+    list: &PairList,
     phi: &[f64],
     c: &C,
     phi_min: &mut [f64],
     out: &mut [Vec3],
 ) {
-    gradient(pairs, phi, c, out);
-    local_minimum(pairs, phi, c.grad_radius(), phi_min);
-    add_pmin_term(pairs, phi, c, phi_min, out);
+    gradient(list, phi, c, out);
+    local_minimum(list, phi, c.grad_radius(), phi_min);
+    add_pmin_term(list, phi, c, phi_min, out);
 }
 
 /// `φ̂_i`: the minimum of `φ` over `i` and its neighbours within `radius`.
-pub fn local_minimum(pairs: &[Pair], phi: &[f64], radius: f64, phi_min: &mut [f64]) {
+pub fn local_minimum(list: &PairList, phi: &[f64], radius: f64, phi_min: &mut [f64]) {
     phi_min.copy_from_slice(phi);
-    for p in pairs.iter().filter(|p| p.r < radius) {
-        let (i, j) = (p.i as usize, p.j as usize);
-        phi_min[i] = phi_min[i].min(phi[j]);
-        phi_min[j] = phi_min[j].min(phi[i]);
-    }
+    list.for_each_pair(phi_min, |_, p, mi, mj| {
+        if p.r < radius {
+            *mi = mi.min(phi[p.j as usize]);
+            *mj = mj.min(phi[p.i as usize]);
+        }
+    });
 }
 
 /// Adds `(φ_i − φ̂_i) Σ_j G_ij (x_j − x_i)` to `out`: Koshizuka's repulsive
 /// part of the `P_min` gradient, `φ̂` from [`local_minimum`].
 pub fn add_pmin_term<C: PairCoefficients + ?Sized>(
-    pairs: &[Pair],
+    list: &PairList,
     phi: &[f64],
     c: &C,
     phi_min: &[f64],
     out: &mut [Vec3],
 ) {
-    for p in pairs {
+    list.for_each_pair(out, |q, p, oi, oj| {
         let (i, j) = (p.i as usize, p.j as usize);
-        let g = c.grad_radial(p.r);
+        let g = list.radial(q, c, Radial::Grad);
         if g == 0.0 {
-            continue;
+            return;
         }
-        out[i] += (g * c.factor(j) * (phi[i] - phi_min[i])) * p.dx;
-        out[j] -= (g * c.factor(i) * (phi[j] - phi_min[j])) * p.dx;
-    }
+        *oi += (g * c.factor(j) * (phi[i] - phi_min[i])) * p.dx;
+        *oj -= (g * c.factor(i) * (phi[j] - phi_min[j])) * p.dx;
+    });
 }
 
 /// CMPS, Khayyer & Gotoh (2008): `⟨∇φ⟩_i = Σ_j G_ij [(φ_i − φ̂_i) + (φ_j − φ̂_j)](x_j − x_i)`,
@@ -106,7 +151,7 @@ pub fn add_pmin_term<C: PairCoefficients + ?Sized>(
 /// pair forces are equal and opposite (momentum conserved), and it is never
 /// negative: every pair repels.
 pub fn cmps_gradient<C: PairCoefficients + ?Sized>(
-    pairs: &[Pair],
+    list: &PairList,
     phi: &[f64],
     c: &C,
     phi_min: &[f64],
@@ -117,7 +162,7 @@ pub fn cmps_gradient<C: PairCoefficients + ?Sized>(
         let (i, j) = (p.i as usize, p.j as usize);
         p.dx * ((phi[i] - phi_min[i]) + (phi[j] - phi_min[j]))
     };
-    scatter::<C, Vec3, false>(pairs, c, C::grad_radial, term, out);
+    scatter::<C, Vec3, false>(list, c, Radial::Grad, term, out);
 }
 
 /// Monaghan's (1992) symmetric gradient
@@ -125,24 +170,24 @@ pub fn cmps_gradient<C: PairCoefficients + ?Sized>(
 /// whose `g(r) = −W̃'(q)/(h^(d+1) r)` makes `∇_i W_ij = g(r)(x_j − x_i)`.
 /// It is exact for no field but conserves momentum pairwise.
 pub fn symmetric_gradient<C: PairCoefficients + ?Sized>(
-    pairs: &[Pair],
+    list: &PairList,
     phi: &[f64],
     mass: &[f64],
     rho: &[f64],
     c: &C,
     out: &mut [Vec3],
 ) {
-    out.fill(Vec3::zeros());
-    for p in pairs {
+    par_for_each(out, |_, o| *o = Vec3::zeros());
+    list.for_each_pair(out, |q, p, oi, oj| {
         let (i, j) = (p.i as usize, p.j as usize);
-        let g = c.grad_radial(p.r);
+        let g = list.radial(q, c, Radial::Grad);
         if g == 0.0 {
-            continue;
+            return;
         }
         let s = g * (phi[i] / (rho[i] * rho[i]) + phi[j] / (rho[j] * rho[j])) * p.dx;
-        out[i] += (rho[i] * mass[j]) * s;
-        out[j] -= (rho[j] * mass[i]) * s;
-    }
+        *oi += (rho[i] * mass[j]) * s;
+        *oj -= (rho[j] * mass[i]) * s;
+    });
 }
 
 #[cfg(test)]
@@ -156,7 +201,7 @@ mod tests {
 
     /// A 2D square lattice of spacing `l0` in a non-periodic box, lattice MPS constants
     /// from the centre particle, and the pairs at `re`.
-    fn lattice(n: usize, ratio: f64) -> (Vec<Vec3>, Vec<Pair>, MpsOperators<Koshizuka>, usize) {
+    fn lattice(n: usize, ratio: f64) -> (Vec<Vec3>, PairList, MpsOperators<Koshizuka>, usize) {
         let l0 = 0.1;
         let x: Vec<Vec3> = (0..n * n)
             .map(|k| Vec3::new((k % n) as f64 * l0, (k / n) as f64 * l0, 0.0))
@@ -168,7 +213,7 @@ mod tests {
         CellList::new(&domain, re).unwrap().pairs(&x, &mut pairs).unwrap();
         let centre = n / 2 * (n + 1);
         let ops = MpsOperators::with_normalisation(Arc::new(Koshizuka), Dim::Two, re, re, l0, Normalisation::Lattice);
-        (x, pairs, ops, centre)
+        (x, PairList::new(pairs), ops, centre)
     }
 
     #[test]
@@ -198,7 +243,7 @@ mod tests {
         laplacian(&pairs, &phi, &ops, &mut want);
         // Row i of the matrix: L_ij off the diagonal, −Σ_j L_ij on it.
         let mut got = vec![0.0; x.len()];
-        for (p, lij, lji) in laplacian_entries(&pairs, &ops) {
+        for (p, lij, lji) in laplacian_entries(&pairs.pairs, &ops) {
             let (i, j) = (p.i as usize, p.j as usize);
             got[i] += lij * phi[j] - lij * phi[i];
             got[j] += lji * phi[i] - lji * phi[j];
@@ -228,7 +273,7 @@ mod tests {
         gradient_pmin(&pairs, &lin, &ops, &mut scratch, &mut g);
         assert!((g[c] - a).norm() < 1e-12, "{:?}", g[c]);
         // φ_j − φ̂_i ≥ 0 on every pair: each term pushes i away from j.
-        for p in &pairs {
+        for p in &pairs.pairs {
             let (i, j) = (p.i as usize, p.j as usize);
             assert!(lin[j] >= scratch[i] && lin[i] >= scratch[j]);
         }
@@ -264,6 +309,7 @@ mod tests {
         assert!(total.norm() < 1e-13 * scale, "{total:?}");
         // Each pair term is (φ_i − φ̂_i) + (φ_j − φ̂_j) ≥ 0.
         assert!(pairs
+            .pairs
             .iter()
             .all(|p| phi[p.i as usize] >= pmin[p.i as usize] && phi[p.j as usize] >= pmin[p.j as usize]));
     }

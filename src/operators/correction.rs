@@ -11,36 +11,34 @@
 
 use super::pair_coefficients::PairCoefficients;
 use crate::geometry::{Dim, Vec3};
-use crate::neighbours::Pair;
+use crate::pair_list::{par_for_each, PairList, Radial};
 use nalgebra::{Matrix2, Matrix3};
 
 /// `M_i⁻¹` for every particle; the identity where `M_i` is near singular
 /// (a particle with too few neighbours in some direction, e.g. at a free
 /// surface, keeps the plain operator). In 2D the z row and column are the identity.
-pub fn correction_matrices<C: PairCoefficients + ?Sized>(pairs: &[Pair], c: &C, dim: Dim, out: &mut [Matrix3<f64>]) {
+pub fn correction_matrices<C: PairCoefficients + ?Sized>(pairs: &PairList, c: &C, dim: Dim, out: &mut [Matrix3<f64>]) {
     moment_matrices(pairs, c, out);
     invert_moments(out, dim);
 }
 
 /// `M_i = Σ_j G_ij (x_j − x_i)(x_j − x_i)ᵀ` (not inverted), overwriting `out`.
-pub fn moment_matrices<C: PairCoefficients + ?Sized>(pairs: &[Pair], c: &C, out: &mut [Matrix3<f64>]) {
-    out.fill(Matrix3::zeros());
-    for p in pairs {
-        let g = c.grad_radial(p.r);
+pub fn moment_matrices<C: PairCoefficients + ?Sized>(pairs: &PairList, c: &C, out: &mut [Matrix3<f64>]) {
+    par_for_each(out, |_, m| *m = Matrix3::zeros());
+    pairs.for_each_pair(out, |q, p, mi, mj| {
+        let g = pairs.radial(q, c, Radial::Grad);
         if g == 0.0 {
-            continue;
+            return;
         }
         let outer = p.dx * p.dx.transpose();
-        out[p.i as usize] += (g * c.factor(p.j as usize)) * outer;
-        out[p.j as usize] += (g * c.factor(p.i as usize)) * outer;
-    }
+        *mi += (g * c.factor(p.j as usize)) * outer;
+        *mj += (g * c.factor(p.i as usize)) * outer;
+    });
 }
 
 /// Replaces each `M_i` by `M_i⁻¹` (the identity where it is near singular).
 pub fn invert_moments(m: &mut [Matrix3<f64>], dim: Dim) {
-    for m in m.iter_mut() {
-        *m = invert(m, dim);
-    }
+    par_for_each(m, |_, m| *m = invert(m, dim));
 }
 
 /// The inverse of `m` (its leading `d × d` block), or the identity when
@@ -99,7 +97,7 @@ pub fn bounded_inverse(m: &Matrix3<f64>, dim: Dim, floor: f64) -> Matrix3<f64> {
 
 /// `⟨∇φ⟩_i = M_i⁻¹ Σ_j G_ij (φ_j − φ_i)(x_j − x_i)`.
 pub fn corrected_gradient<C: PairCoefficients + ?Sized>(
-    pairs: &[Pair],
+    pairs: &PairList,
     phi: &[f64],
     c: &C,
     corr: &[Matrix3<f64>],
@@ -113,27 +111,26 @@ pub fn corrected_gradient<C: PairCoefficients + ?Sized>(
 
 /// `⟨∇·u⟩_i = tr(M_i⁻¹ Σ_j G_ij (x_j − x_i)(u_j − u_i)ᵀ)`.
 pub fn corrected_divergence<C: PairCoefficients + ?Sized>(
-    pairs: &[Pair],
+    pairs: &PairList,
     u: &[Vec3],
     c: &C,
     corr: &[Matrix3<f64>],
     tensor: &mut [Matrix3<f64>],
     out: &mut [f64],
 ) {
-    tensor.fill(Matrix3::zeros());
-    for p in pairs {
-        let g = c.grad_radial(p.r);
+    par_for_each(tensor, |_, m| *m = Matrix3::zeros());
+    pairs.for_each_pair(tensor, |q, p, ti, tj| {
+        let g = pairs.radial(q, c, Radial::Grad);
         if g == 0.0 {
-            continue;
+            return;
         }
         let (i, j) = (p.i as usize, p.j as usize);
         let t = g * p.dx * (u[j] - u[i]).transpose();
-        tensor[i] += c.factor(j) * t;
-        tensor[j] += c.factor(i) * t;
-    }
-    for ((o, m), t) in out.iter_mut().zip(corr).zip(tensor.iter()) {
-        *o = (m * t).trace();
-    }
+        *ti += c.factor(j) * t;
+        *tj += c.factor(i) * t;
+    });
+    let tensor = &*tensor;
+    par_for_each(out, |i, o| *o = (corr[i] * tensor[i]).trace());
 }
 
 #[cfg(test)]
@@ -147,6 +144,7 @@ mod tests {
     fn linear_fields_are_exact_on_a_jittered_set() {
         let dim = Dim::Two;
         let (x, pairs, ops, l0) = jittered_mps_fixture(32, 0.3, 7, 3.1);
+        let pairs = PairList::new(pairs);
         // A linear field in the minimum-image sense: use φ_j − φ_i = a·dx via a
         // field that is linear inside the box, and check particles away from the seam.
         let a = Vec3::new(0.7, -1.3, 0.0);

@@ -12,7 +12,7 @@
 use crate::neighbours::Pair;
 
 /// The coefficients of one discretisation of `∇`, `∇·` and `∇²`.
-pub trait PairCoefficients {
+pub trait PairCoefficients: Sync {
     /// `g(r)`, zero for `r ≥ grad_radius`.
     fn grad_radial(&self, r: f64) -> f64;
     /// `l(r)`, zero for `r ≥ lap_radius`.

@@ -8,6 +8,7 @@ use crate::kernels::lattice::{MpsConstants, SelfTerm};
 use crate::kernels::{mps_weights, sph, table, FromKernel, Kernel, KernelWeight, TableKernel, Weight};
 use crate::neighbours::Pair;
 use crate::operators::{self, MpsOperators, PairCoefficients, SphOperators, Volumes};
+use crate::pair_list::{par_for_each, PairList};
 use crate::scene::{LaplacianForm, Method, Normalisation};
 use anyhow::Result;
 use std::sync::Arc;
@@ -156,7 +157,7 @@ impl Discretisation {
     }
 
     /// `n_i / n0` (or `ρ_i / ρ0`) and the neighbour count within the density radius.
-    pub fn density_ratio(&self, pairs: &[Pair], ratio: &mut [f64], count: &mut [u32]) {
+    pub fn density_ratio(&self, pairs: &PairList, ratio: &mut [f64], count: &mut [u32]) {
         self.density.ratio(pairs, ratio, count);
     }
 
@@ -207,20 +208,10 @@ impl DensitySum {
         }
     }
 
-    fn ratio(&self, pairs: &[Pair], ratio: &mut [f64], count: &mut [u32]) {
-        count.fill(0);
-        match self {
-            DensitySum::Weight { weight, re, self_w, n0 } => {
-                ratio.fill(*self_w);
-                for p in pairs.iter().filter(|p| p.r < *re) {
-                    let w = weight.w(p.r / re);
-                    ratio[p.i as usize] += w;
-                    ratio[p.j as usize] += w;
-                    count[p.i as usize] += 1;
-                    count[p.j as usize] += 1;
-                }
-                ratio.iter_mut().for_each(|r| *r /= n0);
-            }
+    fn ratio(&self, pairs: &PairList, ratio: &mut [f64], count: &mut [u32]) {
+        type Shape<'a> = Box<dyn Fn(f64) -> f64 + Sync + 'a>;
+        let (radius, self_w, scale, w): (f64, f64, f64, Shape) = match self {
+            DensitySum::Weight { weight, re, self_w, n0 } => (*re, *self_w, *n0, Box::new(move |r| weight.w(r / re))),
             DensitySum::Kernel {
                 kernel,
                 h,
@@ -228,17 +219,22 @@ impl DensitySum {
                 sum0,
             } => {
                 let hd = h.powi(kernel.dim().d() as i32);
-                ratio.fill(*self_w);
-                for p in pairs.iter().filter(|p| p.r < *h) {
-                    let w = kernel.value(p.r / h) / hd;
-                    ratio[p.i as usize] += w;
-                    ratio[p.j as usize] += w;
-                    count[p.i as usize] += 1;
-                    count[p.j as usize] += 1;
-                }
-                ratio.iter_mut().for_each(|r| *r /= sum0);
+                (*h, *self_w, *sum0, Box::new(move |r| kernel.value(r / h) / hd))
             }
-        }
+        };
+        // The sum and the count of each particle, side by side for one pass.
+        let mut acc: Vec<(f64, u32)> = vec![(self_w, 0); ratio.len()];
+        pairs.for_each_pair(&mut acc, |_, p, ai, aj| {
+            if p.r < radius {
+                let w = w(p.r);
+                ai.0 += w;
+                aj.0 += w;
+                ai.1 += 1;
+                aj.1 += 1;
+            }
+        });
+        par_for_each(ratio, |i, r| *r = acc[i].0 / scale);
+        par_for_each(count, |i, c| *c = acc[i].1);
     }
 }
 
@@ -330,7 +326,7 @@ mod tests {
                 let moved: Vec<Vec3> = x.iter().zip(&vel).map(|(p, v)| p + e * v).collect();
                 let mut out = vec![0.0; x.len()];
                 let mut count = vec![0; x.len()];
-                disc.density_ratio(&pairs_of(&moved, r), &mut out, &mut count);
+                disc.density_ratio(&PairList::new(pairs_of(&moved, r)), &mut out, &mut count);
                 out
             };
             let (plus, minus) = (ratio_at(eps), ratio_at(-eps));

@@ -21,9 +21,10 @@
 
 use crate::geometry::{Dim, Vec3};
 use crate::kernels::{lattice_neighbours, MpsConstants, SelfTerm, Weight};
-use crate::neighbours::Pair;
+use crate::pair_list::{PairList, MIN_PARTICLES_PER_TASK};
 use crate::particles::Kind;
 use crate::scene::{DryWall, FreeSurface};
+use rayon::prelude::*;
 use std::sync::Arc;
 
 /// The criterion of one run.
@@ -40,13 +41,8 @@ pub struct SurfaceDetector {
     neighbour_ratio: f64,
     /// The centroid-offset threshold `a l0` (0: no asymmetry test).
     asymmetry: f64,
-    /// Scratch: per particle `Σ w`, neighbour count, `Σ w (x_j − x_i)`.
-    sum: Vec<f64>,
-    count: Vec<u32>,
-    offset: Vec<Vec3>,
-    smooth: Vec<f64>,
-    /// Fluid neighbours of each particle.
-    fluid: Vec<u32>,
+    /// Scratch: the sums of each particle.
+    acc: Vec<SurfaceSums>,
     dry_wall: DryWall,
 }
 
@@ -78,72 +74,85 @@ impl SurfaceDetector {
             beta: fs.beta,
             neighbour_ratio: fs.neighbour_ratio,
             asymmetry: fs.asymmetry * l0,
-            sum: Vec::new(),
-            count: Vec::new(),
-            offset: Vec::new(),
-            smooth: Vec::new(),
-            fluid: Vec::new(),
+            acc: Vec::new(),
             dry_wall: fs.dry_wall,
         }
     }
 
     /// Marks `out[i]` for the free-surface particles among `kind` (dummies never are).
-    pub fn detect(&mut self, pairs: &[Pair], kind: &[Kind], out: &mut [bool]) -> SurfaceCounts {
+    pub fn detect(&mut self, pairs: &PairList, kind: &[Kind], out: &mut [bool]) -> SurfaceCounts {
         let n = kind.len();
-        self.sum.clear();
-        self.sum.resize(n, self.self_w);
-        self.count.clear();
-        self.count.resize(n, 0);
-        self.offset.clear();
-        self.offset.resize(n, Vec3::zeros());
-        self.smooth.clear();
-        self.smooth.resize(n, 0.0);
-        self.fluid.clear();
-        self.fluid.resize(n, 0);
-        let inv = 1.0 / self.radius;
-        for p in pairs.iter().filter(|p| p.r < self.radius) {
+        self.acc.clear();
+        self.acc.resize(
+            n,
+            SurfaceSums {
+                sum: self.self_w,
+                ..SurfaceSums::default()
+            },
+        );
+        let (inv, radius) = (1.0 / self.radius, self.radius);
+        let weight = self.weight.as_ref();
+        pairs.for_each_pair(&mut self.acc, |_, p, ai, aj| {
+            if p.r >= radius {
+                return;
+            }
             let (i, j) = (p.i as usize, p.j as usize);
             let q = p.r * inv;
-            let w = self.weight.w(q);
-            self.sum[i] += w;
-            self.sum[j] += w;
-            self.count[i] += 1;
-            self.count[j] += 1;
+            let w = weight.w(q);
+            ai.sum += w;
+            aj.sum += w;
+            ai.count += 1;
+            aj.count += 1;
             // The centroid's own weight is smooth whatever the density shape: a
             // singular weight would make it the nearest neighbour's position.
             let ws = (1.0 - q) * (1.0 - q);
-            self.offset[i] += ws * p.dx;
-            self.offset[j] -= ws * p.dx;
-            self.smooth[i] += ws;
-            self.smooth[j] += ws;
-            self.fluid[i] += u32::from(kind[j] == Kind::Fluid);
-            self.fluid[j] += u32::from(kind[i] == Kind::Fluid);
-        }
+            ai.offset += ws * p.dx;
+            aj.offset -= ws * p.dx;
+            ai.smooth += ws;
+            aj.smooth += ws;
+            ai.fluid += u32::from(kind[j] == Kind::Fluid);
+            aj.fluid += u32::from(kind[i] == Kind::Fluid);
+        });
         let min_count = self.neighbour_ratio * self.count0 as f64;
-        let mut c = SurfaceCounts::default();
-        for i in 0..n {
-            let low = self.sum[i] < self.beta * self.n0;
-            out[i] = match kind[i] {
-                Kind::Dummy => false,
-                Kind::Wall => match self.dry_wall {
-                    DryWall::Density => low,
-                    DryWall::NoFluid => self.fluid[i] == 0,
-                },
-                Kind::Fluid => {
-                    let candidate = low || (self.count[i] as f64) < min_count;
-                    let balanced = self.asymmetry > 0.0
-                        && self.fluid[i] > 4
-                        && (self.offset[i] / self.smooth[i].max(f64::MIN_POSITIVE)).norm() < self.asymmetry;
-                    if candidate && balanced {
-                        c.kept_inside += 1;
+        let acc = &self.acc;
+        let (marked, kept_inside) = out
+            .par_iter_mut()
+            .with_min_len(MIN_PARTICLES_PER_TASK)
+            .enumerate()
+            .map(|(i, o)| {
+                let a = &acc[i];
+                let low = a.sum < self.beta * self.n0;
+                let mut kept = false;
+                *o = match kind[i] {
+                    Kind::Dummy => false,
+                    Kind::Wall => match self.dry_wall {
+                        DryWall::Density => low,
+                        DryWall::NoFluid => a.fluid == 0,
+                    },
+                    Kind::Fluid => {
+                        let candidate = low || (a.count as f64) < min_count;
+                        let balanced = self.asymmetry > 0.0
+                            && a.fluid > 4
+                            && (a.offset / a.smooth.max(f64::MIN_POSITIVE)).norm() < self.asymmetry;
+                        kept = candidate && balanced;
+                        candidate && !balanced
                     }
-                    candidate && !balanced
-                }
-            };
-            c.marked += usize::from(out[i]);
-        }
-        c
+                };
+                (usize::from(*o), usize::from(kept))
+            })
+            .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+        SurfaceCounts { marked, kept_inside }
     }
+}
+
+/// Per particle: `Σ w`, neighbour count, `Σ ω (x_j − x_i)`, `Σ ω`, fluid neighbours.
+#[derive(Clone, Copy, Debug, Default)]
+struct SurfaceSums {
+    sum: f64,
+    count: u32,
+    offset: Vec3,
+    smooth: f64,
+    fluid: u32,
 }
 
 #[cfg(test)]
@@ -154,7 +163,7 @@ mod tests {
     use crate::neighbours::CellList;
 
     /// A block of fluid `nx × ny` on the lattice of spacing 1, open on every side.
-    fn block(nx: usize, ny: usize) -> (Vec<Vec3>, Vec<Pair>) {
+    fn block(nx: usize, ny: usize) -> (Vec<Vec3>, PairList) {
         let x: Vec<Vec3> = (0..nx * ny)
             .map(|k| Vec3::new((k % nx) as f64 + 0.5, (k / nx) as f64 + 0.5, 0.0))
             .collect();
@@ -166,7 +175,7 @@ mod tests {
         );
         let mut pairs = Vec::new();
         CellList::new(&d, 2.1).unwrap().pairs(&x, &mut pairs).unwrap();
-        (x, pairs)
+        (x, PairList::new(pairs))
     }
 
     fn detector(asymmetry: f64) -> SurfaceDetector {
@@ -214,6 +223,7 @@ mod tests {
         );
         let mut pairs = Vec::new();
         CellList::new(&d, 2.1).unwrap().pairs(&x, &mut pairs).unwrap();
+        let pairs = PairList::new(pairs);
         let kind = vec![Kind::Fluid; x.len()];
         let deep = |p: &Vec3| p.x > 3.0 && p.y > 3.0 && p.x < 17.0 && p.y < 17.0;
         let mut plain = vec![false; x.len()];

@@ -28,8 +28,9 @@ pub use pressure::{PpeReport, PpeSystem, PressureSolver, ReusePolicy};
 pub use stages::WallPlane;
 
 use crate::geometry::{Domain, Vec3};
-use crate::neighbours::{CellList, Pair};
+use crate::neighbours::CellList;
 use crate::operators::{self, lsmps};
+use crate::pair_list::{par_for_each, PairList};
 use crate::particles::{Kind, Particles};
 use crate::petsc::Session;
 use crate::scene::{
@@ -139,9 +140,9 @@ pub struct Projection<'s> {
     implicit: Option<ImplicitViscous<'s>>,
     cells: CellList,
     /// All pairs at `r*` within the largest radius.
-    pairs: Vec<Pair>,
+    pairs: PairList,
     /// Pairs without dummy particles: the PPE, gradient and divergence.
-    pressure_pairs: Vec<Pair>,
+    pressure_pairs: PairList,
     /// Walls are mirror images of the fluid (else wall particles are PPE rows).
     mirror_walls: bool,
     /// The images of mirror walls at `r*`.
@@ -167,6 +168,9 @@ pub struct Projection<'s> {
     grad: Vec<Vec3>,
     shift: Vec<Vec3>,
     scratch: Vec<Vec3>,
+    /// `(∇C, near the surface)` of shifting, `∇u` rows of its velocity correction.
+    shift_scratch: Vec<(Vec3, bool)>,
+    velocity_gradient: Vec<[Vec3; 3]>,
     pmin: Vec<f64>,
     /// `M_i⁻¹` of the renormalised operators, where the scene asks for them.
     corr: Vec<Matrix3<f64>>,
@@ -256,8 +260,8 @@ impl<'s> Projection<'s> {
             ppe,
             l0,
             cells,
-            pairs: Vec::new(),
-            pressure_pairs: Vec::new(),
+            pairs: PairList::default(),
+            pressure_pairs: PairList::default(),
             mirror_walls,
             images: Vec::new(),
             pi: Vec::new(),
@@ -277,6 +281,8 @@ impl<'s> Projection<'s> {
             grad: Vec::new(),
             shift: Vec::new(),
             scratch: Vec::new(),
+            shift_scratch: Vec::new(),
+            velocity_gradient: Vec::new(),
             pmin: Vec::new(),
             corr: Vec::new(),
             tensor: Vec::new(),
@@ -327,6 +333,10 @@ impl<'s> Projection<'s> {
         }
         self.count.resize(n, 0);
         self.unknown.resize(n, false);
+        if self.stages.shifting {
+            self.shift_scratch.resize(n, (Vec3::zeros(), false));
+            self.velocity_gradient.resize(n, [Vec3::zeros(); 3]);
+        }
         if self.stages.correction {
             self.corr.resize(n, Matrix3::identity());
         }
@@ -359,20 +369,22 @@ impl<'s> Projection<'s> {
             }
         }
         stages::wrap_periodic(&self.domain, &mut state.x);
-        self.cells.pairs(&state.x, &mut self.pairs)?;
+        self.cells.pair_list(&state.x, &mut self.pairs)?;
+        self.pairs.cache_radial(self.disc.ops.as_ref());
         self.pressure_pairs.clear();
         let kind = &state.kind;
         if self.stages.walls {
             // Mirror walls: fluid pairs (walls are the fluid's images). Wall rows: no dummies.
             let mirror = self.mirror_walls;
-            self.pressure_pairs.extend(self.pairs.iter().filter(|p| {
+            self.pressure_pairs.filter_from(&self.pairs, |p| {
                 let (ki, kj) = (kind[p.i as usize], kind[p.j as usize]);
                 if mirror {
                     ki == Kind::Fluid && kj == Kind::Fluid
                 } else {
                     ki != Kind::Dummy && kj != Kind::Dummy
                 }
-            }));
+            });
+            self.pressure_pairs.cache_radial(self.disc.ops.as_ref());
             if mirror {
                 let r = self.disc.ops.radius();
                 mirror::entries(
@@ -392,7 +404,7 @@ impl<'s> Projection<'s> {
                 operators::correction_matrices(ppairs, self.disc.ops.as_ref(), self.domain.dim, &mut self.corr);
             }
             if self.stages.lsmps {
-                lsmps::lsmps_rows(ppairs, self.disc.ops.as_ref(), &mut self.ls_rows);
+                lsmps::lsmps_rows(&ppairs.pairs, self.disc.ops.as_ref(), &mut self.ls_rows);
             }
         }
         self.times.neighbours += t.elapsed().as_secs_f64();
@@ -462,7 +474,7 @@ impl<'s> Projection<'s> {
         if let Some(c) = &self.scene.collision {
             self.runs.collisions += 1;
             stages::collisions(
-                &self.pairs,
+                &self.pairs.pairs,
                 &state.kind,
                 &mut state.u,
                 c.distance * self.l0,
@@ -495,6 +507,7 @@ impl<'s> Projection<'s> {
             let (fs, kind) = (&state.free_surface, &state.kind);
             let dry = |i: u32| kind[i as usize] != Kind::Fluid && fs[i as usize];
             self.pressure_pairs.retain(|p| !dry(p.i) && !dry(p.j));
+            self.pressure_pairs.cache_radial(self.disc.ops.as_ref());
         }
         self.times.free_surface += t.elapsed().as_secs_f64();
 
@@ -509,7 +522,7 @@ impl<'s> Projection<'s> {
                 operators::corrected_divergence(ppairs, &state.u, self.disc.ops.as_ref(), c, t, &mut self.div);
                 if self.stages.lsmps {
                     let (r, a) = (&self.ls_rows, &mut self.ls_acc2);
-                    lsmps::lsmps_divergence(ppairs, &state.u, self.disc.ops.as_ref(), r, a, &mut self.div);
+                    lsmps::lsmps_divergence(&ppairs.pairs, &state.u, self.disc.ops.as_ref(), r, a, &mut self.div);
                 }
             } else {
                 operators::divergence(ppairs, &state.u, self.disc.ops.as_ref(), &mut self.div);
@@ -517,7 +530,7 @@ impl<'s> Projection<'s> {
             }
         }
         if matches!(pc.source, Source::Hs | Source::Ecs) {
-            self.disc.density_rate(&self.pairs, &state.u, &mut self.rate);
+            self.disc.density_rate(&self.pairs.pairs, &state.u, &mut self.rate);
         }
         if pc.source == Source::KondoKoshizuka {
             // n^n/n0 of the last step (the start has none: its own n*).
@@ -647,7 +660,7 @@ impl<'s> Projection<'s> {
             }
             if self.stages.lsmps && pc.gradient == Gradient::Difference {
                 let (r, a) = (&self.ls_rows, &mut self.ls_acc);
-                lsmps::lsmps_gradient(ppairs, &self.pi, self.disc.ops.as_ref(), r, a, &mut self.grad);
+                lsmps::lsmps_gradient(&ppairs.pairs, &self.pi, self.disc.ops.as_ref(), r, a, &mut self.grad);
             }
         }
         let g_pi = self.gravity_in_pressure;
@@ -715,7 +728,7 @@ impl<'s> Projection<'s> {
                     d: dcoef,
                     max: 0.2 * self.l0,
                 },
-                &mut self.scratch,
+                &mut self.shift_scratch,
                 &mut self.shift,
             );
             // With renormalisation, (δr·∇)u = (M⁻ᵀ δr)·(plain gradient of u).
@@ -735,9 +748,8 @@ impl<'s> Projection<'s> {
                 ppairs,
                 self.disc.ops.as_ref(),
                 d,
-                &state.u,
-                dr_eff,
-                (&mut self.comp, &mut self.grad),
+                (&state.u, dr_eff),
+                &mut self.velocity_gradient,
                 &mut self.scratch,
             );
             for i in 0..n {
@@ -776,7 +788,7 @@ impl<'s> Projection<'s> {
             ppe,
             wall_crossings,
             inside_wall,
-            pairs: self.pairs.len(),
+            pairs: self.pairs.pairs.len(),
         })
     }
 
@@ -786,7 +798,7 @@ impl<'s> Projection<'s> {
         let (n, d, nu) = (state.len(), self.domain.dim.d(), self.scene.fluid.viscosity);
         if let Some(imp) = self.implicit.as_mut() {
             let s = imp.solve(
-                &self.pairs,
+                &self.pairs.pairs,
                 self.disc.ops.as_ref(),
                 &state.kind,
                 d,
@@ -805,6 +817,19 @@ impl<'s> Projection<'s> {
         self.viscous_substeps += m;
         let h = dt / m as f64;
         for _ in 0..m {
+            if !self.stages.lsmps {
+                // All components in one pass, each with the bits of the scalar Laplacian.
+                operators::vector_laplacian(&self.pairs, &state.u, self.disc.ops.as_ref(), &mut self.scratch);
+                let (kind, lap) = (&state.kind, &self.scratch);
+                par_for_each(&mut state.u, |i, u| {
+                    if kind[i] == Kind::Fluid {
+                        for k in 0..d {
+                            u[k] += h * nu * lap[i][k];
+                        }
+                    }
+                });
+                continue;
+            }
             for k in 0..d {
                 for (c, u) in self.comp.iter_mut().zip(&state.u) {
                     *c = u[k];
@@ -813,7 +838,7 @@ impl<'s> Projection<'s> {
                 if self.stages.lsmps {
                     let ppairs = pressure_pairs(self.stages.walls, &self.pressure_pairs, &self.pairs);
                     let (r, a) = (&self.ls_rows, &mut self.ls_acc);
-                    lsmps::lsmps_laplacian(ppairs, &self.comp, self.disc.ops.as_ref(), r, a, &mut self.lap);
+                    lsmps::lsmps_laplacian(&ppairs.pairs, &self.comp, self.disc.ops.as_ref(), r, a, &mut self.lap);
                 }
                 for i in 0..n {
                     if state.kind[i] == Kind::Fluid {
@@ -833,7 +858,7 @@ impl<'s> Projection<'s> {
 
 /// The pairs of the pressure operators (PPE, gradient, divergence): without
 /// dummy particles when there are walls, else all pairs.
-fn pressure_pairs<'a>(walls: bool, pressure: &'a [Pair], all: &'a [Pair]) -> &'a [Pair] {
+fn pressure_pairs<'a>(walls: bool, pressure: &'a PairList, all: &'a PairList) -> &'a PairList {
     if walls {
         pressure
     } else {

@@ -12,11 +12,25 @@
 //! count stays near the one just after the last setup.
 
 use super::mirror::MirrorEntry;
-use crate::neighbours::Pair;
 use crate::operators::PairCoefficients;
+use crate::pair_list::{as_atomic_f64, as_atomic_i32, PairList, Radial, MIN_PARTICLES_PER_TASK};
 use crate::petsc::{Ksp, KspConfig, Matrix, NullSpace, Session, SolveStats};
 use anyhow::{Context, Result};
+use rayon::prelude::*;
 use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+
+/// A particle's row while the matrix is built: entries counted, the next
+/// slot, `Σ L_ij` plus the compressibility term, `Σ L_ij φ_j` over known
+/// neighbours, and whether it has one.
+#[derive(Clone, Copy, Debug, Default)]
+struct RowSums {
+    count: i32,
+    cursor: i32,
+    diag: f64,
+    known: f64,
+    touches: bool,
+}
 
 /// When to rebuild the preconditioner.
 #[derive(Clone, Copy, Debug)]
@@ -54,7 +68,7 @@ pub struct PpeReport {
 #[derive(Clone, Copy)]
 pub struct PpeSystem<'a> {
     /// The pairs of the Laplacian.
-    pub pairs: &'a [Pair],
+    pub pairs: &'a PairList,
     /// Images in mirror walls: `i` sees the image of `a`, whose `φ` is `φ_a`.
     pub mirror: &'a [MirrorEntry],
     /// `unknown[i]`: `i` has a row (else `φ_i = known[i]`, a Dirichlet value).
@@ -78,9 +92,11 @@ pub struct PressureSolver<'s> {
     row_of: Vec<i32>,
     /// Unknown → particle.
     particle_of: Vec<u32>,
-    diag: Vec<f64>,
-    /// Per owned row: `Σ L_ij φ_j` over its known (Dirichlet) neighbours.
-    known_rhs: Vec<f64>,
+    /// Per particle: its row's sums while the matrix is built.
+    sums: Vec<RowSums>,
+    /// The rows' entries before they are sorted and compacted.
+    entry_cols: Vec<i32>,
+    entry_vals: Vec<f64>,
     /// Per owned row: it has a known neighbour.
     touches_known: Vec<bool>,
     age: usize,
@@ -108,8 +124,9 @@ impl<'s> PressureSolver<'s> {
             policy,
             row_of: Vec::new(),
             particle_of: Vec::new(),
-            diag: Vec::new(),
-            known_rhs: Vec::new(),
+            sums: Vec::new(),
+            entry_cols: Vec::new(),
+            entry_vals: Vec::new(),
             touches_known: Vec::new(),
             age: 0,
             its_after_setup: 0,
@@ -159,141 +176,181 @@ impl<'s> PressureSolver<'s> {
         let first = rank * (m / size) + rank.min(m % size);
         let owned = first as i32..(first + local) as i32;
 
-        // Rows of the owned unknowns as CSR: count, offset, fill, then sort
-        // each row by column with its diagonal in place.
+        // Rows of the owned unknowns as CSR: count, offset, fill (pairs colour
+        // by colour in parallel, images serially), then sort each row by
+        // column with repeats summed, rows in parallel. Per-particle sums
+        // (`RowSums`) run in an order fixed by the pair list, not the threads.
+        let row_of = &self.row_of;
         let own = |r: i32| owned.contains(&r);
-        self.diag.clear();
-        self.diag.resize(local, diag);
-        let mut counts = vec![1i32; local + 1]; // the diagonal
-        counts[local] = 0;
-        let mut dirichlet_neighbour = false;
-        // The known values (Dirichlet particles) that rows see, moved to the right-hand side.
-        self.known_rhs.clear();
-        self.known_rhs.resize(local, 0.0);
-        self.touches_known.clear();
-        self.touches_known.resize(local, false);
-        for p in pairs {
-            let (ri, rj) = (self.row_of[p.i as usize], self.row_of[p.j as usize]);
-            if ri < 0 && rj < 0 {
-                continue;
-            }
-            dirichlet_neighbour |= (ri >= 0) != (rj >= 0);
+        self.sums.clear();
+        self.sums.resize(n, RowSums::default());
+        let dirichlet_pair = pairs
+            .pairs
+            .par_iter()
+            .with_min_len(8192)
+            .any(|p| (row_of[p.i as usize] >= 0) != (row_of[p.j as usize] >= 0));
+        pairs.for_each_pair(&mut self.sums, |_, p, si, sj| {
+            let (ri, rj) = (row_of[p.i as usize], row_of[p.j as usize]);
             if ri >= 0 && rj >= 0 {
-                if own(ri) {
-                    counts[(ri - owned.start) as usize] += 1;
-                }
-                if own(rj) {
-                    counts[(rj - owned.start) as usize] += 1;
-                }
+                si.count += 1;
+                sj.count += 1;
             }
-        }
+        });
+        let mut dirichlet_neighbour = dirichlet_pair;
         // An image entry (i sees the image of a) is one-sided: row i only.
         for e in mirror.iter().filter(|e| e.i != e.a) {
-            let (ri, ra) = (self.row_of[e.i as usize], self.row_of[e.a as usize]);
+            let (ri, ra) = (row_of[e.i as usize], row_of[e.a as usize]);
             if ri >= 0 && own(ri) {
                 dirichlet_neighbour |= ra < 0;
                 if ra >= 0 {
-                    counts[(ri - owned.start) as usize] += 1;
+                    self.sums[e.i as usize].count += 1;
                 }
             }
         }
+        // Each owned row: the diagonal in its first slot, its entries from the second.
         let mut row_ptr = Vec::with_capacity(local + 1);
         let mut acc = 0i32;
-        for &c in &counts[..local] {
+        for k in 0..local {
+            let i = self.particle_of[first + k] as usize;
             row_ptr.push(acc);
-            acc += c;
+            self.sums[i].cursor = acc + 1;
+            self.sums[i].diag = diag;
+            acc += self.sums[i].count + 1;
         }
         row_ptr.push(acc);
-        let mut cursor: Vec<i32> = row_ptr[..local].iter().map(|&a| a + 1).collect(); // slot 0: diagonal
-        let mut entries = vec![(0i32, 0.0f64); acc as usize];
-        for p in pairs {
-            let (i, j) = (p.i as usize, p.j as usize);
-            let (ri, rj) = (self.row_of[i], self.row_of[j]);
-            if ri < 0 && rj < 0 {
-                continue;
-            }
-            let l = ops.lap_radial(p.r);
-            if l == 0.0 {
-                continue;
-            }
-            let (lij, lji) = (l * ops.factor(j), l * ops.factor(i));
-            if ri >= 0 && own(ri) {
-                let k = (ri - owned.start) as usize;
-                self.diag[k] += lij;
-                if rj >= 0 {
-                    entries[cursor[k] as usize] = (rj, -lij);
-                    cursor[k] += 1;
+        self.entry_cols.clear();
+        self.entry_cols.resize(acc as usize, 0);
+        self.entry_vals.clear();
+        self.entry_vals.resize(acc as usize, 0.0);
+        {
+            let cols = as_atomic_i32(&mut self.entry_cols);
+            let vals = as_atomic_f64(&mut self.entry_vals);
+            let put = |at: &mut i32, c: i32, v: f64| {
+                cols[*at as usize].store(c, Ordering::Relaxed);
+                vals[*at as usize].store(v.to_bits(), Ordering::Relaxed);
+                *at += 1;
+            };
+            pairs.for_each_pair(&mut self.sums, |q, p, si, sj| {
+                let (i, j) = (p.i as usize, p.j as usize);
+                let (ri, rj) = (row_of[i], row_of[j]);
+                if ri < 0 && rj < 0 {
+                    return;
+                }
+                let l = pairs.radial(q, ops, Radial::Lap);
+                if l == 0.0 {
+                    return;
+                }
+                let (lij, lji) = (l * ops.factor(j), l * ops.factor(i));
+                if ri >= 0 && own(ri) {
+                    si.diag += lij;
+                    if rj >= 0 {
+                        put(&mut si.cursor, rj, -lij);
+                    } else {
+                        si.known += lij * known[j];
+                        si.touches = true;
+                    }
+                }
+                if rj >= 0 && own(rj) {
+                    sj.diag += lji;
+                    if ri >= 0 {
+                        put(&mut sj.cursor, ri, -lji);
+                    } else {
+                        sj.known += lji * known[i];
+                        sj.touches = true;
+                    }
+                }
+            });
+            for e in mirror.iter().filter(|e| e.i != e.a) {
+                let (i, a) = (e.i as usize, e.a as usize);
+                let (ri, ra) = (row_of[i], row_of[a]);
+                let l = ops.lap_radial(e.r);
+                if ri < 0 || !own(ri) || l == 0.0 {
+                    continue;
+                }
+                let lia = l * ops.factor(a);
+                let s = &mut self.sums[i];
+                s.diag += lia;
+                if ra >= 0 {
+                    put(&mut s.cursor, ra, -lia);
                 } else {
-                    self.known_rhs[k] += lij * known[j];
-                    self.touches_known[k] = true;
+                    s.known += lia * known[a];
+                    s.touches = true;
                 }
             }
-            if rj >= 0 && own(rj) {
-                let k = (rj - owned.start) as usize;
-                self.diag[k] += lji;
-                if ri >= 0 {
-                    entries[cursor[k] as usize] = (ri, -lji);
-                    cursor[k] += 1;
-                } else {
-                    self.known_rhs[k] += lji * known[i];
-                    self.touches_known[k] = true;
-                }
-            }
         }
-        for e in mirror.iter().filter(|e| e.i != e.a) {
-            let (i, a) = (e.i as usize, e.a as usize);
-            let (ri, ra) = (self.row_of[i], self.row_of[a]);
-            let l = ops.lap_radial(e.r);
-            if ri < 0 || !own(ri) || l == 0.0 {
-                continue;
-            }
-            let lia = l * ops.factor(a);
-            let k = (ri - owned.start) as usize;
-            self.diag[k] += lia;
-            if ra >= 0 {
-                entries[cursor[k] as usize] = (ra, -lia);
-                cursor[k] += 1;
-            } else {
-                self.known_rhs[k] += lia * known[a];
-                self.touches_known[k] = true;
-            }
+        // The diagonal, the right-hand side and the guess of each row; then
+        // each row sorted by column, repeats summed in the order they came.
+        let particle_of = &self.particle_of[first..first + local];
+        let sums = &self.sums;
+        let mut rhs = vec![0.0; local];
+        let mut guess = vec![0.0; local];
+        self.touches_known.clear();
+        self.touches_known.resize(local, false);
+        let start_guess: &[f64] = p;
+        rhs.par_iter_mut()
+            .zip(guess.par_iter_mut())
+            .zip(self.touches_known.par_iter_mut())
+            .enumerate()
+            .with_min_len(MIN_PARTICLES_PER_TASK)
+            .for_each(|(k, ((b, g), t))| {
+                let i = particle_of[k] as usize;
+                let s = &sums[i];
+                // A particle with no neighbour in the Laplacian's support: its
+                // known value (its diagonal is then 1, below).
+                *b = if s.diag <= 0.0 { known[i] } else { -source[i] + s.known };
+                *g = start_guess[i];
+                *t = s.touches;
+            });
+        // Row lengths after merging repeats, then the compact arrays.
+        let mut lengths = vec![0i32; local];
+        {
+            let cols = as_atomic_i32(&mut self.entry_cols);
+            let vals = as_atomic_f64(&mut self.entry_vals);
+            lengths
+                .par_iter_mut()
+                .enumerate()
+                .with_min_len(MIN_PARTICLES_PER_TASK)
+                .for_each_init(
+                    || (Vec::<u64>::new(), Vec::<(i32, f64)>::new()),
+                    |(keys, merged), (k, len)| {
+                        let i = particle_of[k] as usize;
+                        let s = &sums[i];
+                        let d = if s.diag <= 0.0 { 1.0 } else { s.diag };
+                        let (a, e) = (row_ptr[k] as usize, s.cursor as usize);
+                        cols[a].store((first + k) as i32, Ordering::Relaxed);
+                        vals[a].store(d.to_bits(), Ordering::Relaxed);
+                        keys.clear();
+                        keys.extend((a..e).map(|x| ((cols[x].load(Ordering::Relaxed) as u64) << 32) | (x - a) as u64));
+                        keys.sort_unstable();
+                        merged.clear();
+                        for key in keys.iter() {
+                            let x = a + (key & 0xffff_ffff) as usize;
+                            let (c, v) = ((key >> 32) as i32, f64::from_bits(vals[x].load(Ordering::Relaxed)));
+                            match merged.last_mut() {
+                                Some((last, sum)) if *last == c => *sum += v,
+                                _ => merged.push((c, v)),
+                            }
+                        }
+                        for (x, &(c, v)) in (a..).zip(merged.iter()) {
+                            cols[x].store(c, Ordering::Relaxed);
+                            vals[x].store(v.to_bits(), Ordering::Relaxed);
+                        }
+                        *len = merged.len() as i32;
+                    },
+                );
         }
-        let mut rhs = Vec::with_capacity(local);
-        let mut guess = Vec::with_capacity(local);
-        for k in 0..local {
-            let r = owned.start + k as i32;
-            let i = self.particle_of[r as usize] as usize;
-            let (mut d, mut b) = (self.diag[k], -source[i] + self.known_rhs[k]);
-            if d <= 0.0 {
-                // A particle with no neighbour in the Laplacian's support: its known value.
-                d = 1.0;
-                b = known[i];
-            }
-            let (a, e) = (row_ptr[k] as usize, cursor[k] as usize);
-            entries[a] = (r, d);
-            entries[a..e].sort_unstable_by_key(|&(c, _)| c);
-            rhs.push(b);
-            guess.push(p[i]);
-        }
-        // Compact: zero-coefficient pairs (beyond the Laplacian's radius) left
-        // unused slots, and a neighbour seen directly and through a wall (its
-        // image) repeats its column: sum repeats.
-        let mut cols = Vec::with_capacity(entries.len());
-        let mut vals = Vec::with_capacity(entries.len());
+        let nonzeros: usize = lengths.iter().map(|&l| l as usize).sum();
+        let mut cols = Vec::with_capacity(nonzeros);
+        let mut vals = Vec::with_capacity(nonzeros);
         let mut compact_ptr = Vec::with_capacity(local + 1);
+        compact_ptr.push(0);
         for k in 0..local {
-            let start = cols.len();
-            compact_ptr.push(start as i32);
-            for &(c, v) in &entries[row_ptr[k] as usize..cursor[k] as usize] {
-                if cols.len() > start && cols[cols.len() - 1] == c {
-                    *vals.last_mut().expect("a repeated column follows its first") += v;
-                } else {
-                    cols.push(c);
-                    vals.push(v);
-                }
-            }
+            let a = row_ptr[k] as usize;
+            let l = lengths[k] as usize;
+            cols.extend_from_slice(&self.entry_cols[a..a + l]);
+            vals.extend_from_slice(&self.entry_vals[a..a + l]);
+            compact_ptr.push(cols.len() as i32);
         }
-        compact_ptr.push(cols.len() as i32);
         let floating = if dirichlet_neighbour && diag == 0.0 && size == 1 {
             let pinned: Vec<f64> = self.particle_of.iter().map(|&i| known[i as usize]).collect();
             let csr = (&compact_ptr[..], &cols[..], &mut vals[..]);

@@ -5,6 +5,7 @@
 use crate::geometry::{Domain, Vec3};
 use crate::neighbours::Pair;
 use crate::operators::{self, PairCoefficients};
+use crate::pair_list::{par_for_each, PairList, Radial};
 use crate::particles::Kind;
 use crate::scene::{Pressure, Source};
 
@@ -56,44 +57,46 @@ pub struct ShiftSize {
 }
 
 pub fn shifting<C: PairCoefficients + ?Sized>(
-    pairs: &[Pair],
+    pairs: &PairList,
     ops: &C,
     kind: &[Kind],
     free_surface: Option<&[bool]>,
     size: ShiftSize,
-    grad_c: &mut [Vec3],
+    grad_c: &mut [(Vec3, bool)],
     out: &mut [Vec3],
 ) {
     let (d_coef, max_shift) = (size.d, size.max);
-    grad_c.fill(Vec3::zeros());
-    let mut near = vec![false; kind.len()];
-    for p in pairs {
-        let g = ops.grad_radial(p.r);
+    // ∇C_i, and whether a free-surface fluid particle is among the neighbours.
+    par_for_each(grad_c, |_, g| *g = (Vec3::zeros(), false));
+    pairs.for_each_pair(grad_c, |q, p, gi, gj| {
+        let g = pairs.radial(q, ops, Radial::Grad);
         if g == 0.0 {
-            continue;
+            return;
         }
         let (i, j) = (p.i as usize, p.j as usize);
-        grad_c[i] += (g * ops.factor(j)) * p.dx;
-        grad_c[j] -= (g * ops.factor(i)) * p.dx;
+        gi.0 += (g * ops.factor(j)) * p.dx;
+        gj.0 -= (g * ops.factor(i)) * p.dx;
         if let Some(fs) = free_surface {
             if fs[i] && kind[i] == Kind::Fluid {
-                near[j] = true;
+                gj.1 = true;
             }
             if fs[j] && kind[j] == Kind::Fluid {
-                near[i] = true;
+                gi.1 = true;
             }
         }
-    }
-    for i in 0..out.len() {
+    });
+    let grad_c = &*grad_c;
+    par_for_each(out, |i, o| {
         if kind[i] != Kind::Fluid {
-            out[i] = Vec3::zeros();
-            continue;
+            *o = Vec3::zeros();
+            return;
         }
-        let mut dr = -d_coef * grad_c[i];
+        let (gc, near) = grad_c[i];
+        let mut dr = -d_coef * gc;
         if let Some(fs) = free_surface {
-            if fs[i] || near[i] {
+            if fs[i] || near {
                 // Keep the component tangent to the surface, whose normal is ∇C/|∇C|.
-                let n = grad_c[i].try_normalize(1e-300).unwrap_or_else(Vec3::zeros);
+                let n = gc.try_normalize(1e-300).unwrap_or_else(Vec3::zeros);
                 dr -= dr.dot(&n) * n;
             }
         }
@@ -101,31 +104,22 @@ pub fn shifting<C: PairCoefficients + ?Sized>(
         if len > max_shift {
             dr *= max_shift / len;
         }
-        out[i] = dr;
-    }
+        *o = dr;
+    });
 }
 
 /// `(δr · ∇) u` at each particle, with the gradient operator of the scheme:
 /// the first-order Taylor correction of the velocity of a shifted particle.
+/// `grad` is scratch.
 pub fn shift_velocity<C: PairCoefficients + ?Sized>(
-    pairs: &[Pair],
+    pairs: &PairList,
     ops: &C,
     dim: usize,
-    u: &[Vec3],
-    dr: &[Vec3],
-    (comp, grad): (&mut [f64], &mut [Vec3]),
+    (u, dr): (&[Vec3], &[Vec3]),
+    grad: &mut [[Vec3; 3]],
     out: &mut [Vec3],
 ) {
-    out.fill(Vec3::zeros());
-    for k in 0..dim {
-        for (c, v) in comp.iter_mut().zip(u) {
-            *c = v[k];
-        }
-        operators::gradient(pairs, comp, ops, grad);
-        for i in 0..out.len() {
-            out[i][k] = grad[i].dot(&dr[i]);
-        }
-    }
+    operators::directional_derivative(pairs, u, dr, dim, ops, grad, out);
 }
 
 /// Walls as half-planes: a fluid particle beyond one has crossed the wall.
