@@ -1,5 +1,4 @@
-//! Neighbour search, the per-particle adjacency, the radial cache and one MPS
-//! Laplacian and gradient on 2D jittered lattices of 1e5 and 1e6 particles,
+//! Neighbour search and one MPS Laplacian and gradient on 2D jittered lattices of 1e5 and 1e6 particles,
 //! `r_e = 2.1` and `3.1 l0`: a table of ns per particle, on the threads rayon
 //! has (`RAYON_NUM_THREADS=1 cargo bench --bench operators` for one core).
 
@@ -25,8 +24,8 @@ fn best_of(reps: usize, mut f: impl FnMut()) -> f64 {
 
 fn main() {
     println!("threads: {}", rayon::current_num_threads());
-    println!("| N | r_e/l0 | pairs/particle | neighbours ns/particle | (of which binning) | radial cache | MPS Laplacian ns/particle | (dyn Weight) | (cached radial) | MPS gradient ns/particle |");
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("| N | r_e/l0 | pairs/particle | neighbours ns/particle | (of which binning) | MPS Laplacian ns/particle | (dyn Weight) | MPS gradient ns/particle |");
+    println!("|---|---|---|---|---|---|---|---|");
     for n_side in [316usize, 1000] {
         let (domain, x) = periodic_unit_lattice(Dim::Two, n_side, 0.1, 7);
         let n = x.len();
@@ -49,18 +48,14 @@ fn main() {
             let dyn_w: Arc<dyn Weight> = Arc::from(weight_by_name("koshizuka").unwrap());
             let ops_dyn = MpsOperators::new(dyn_w, Dim::Two, re, re, 6.54, 6.54, 1.39 * l0 * l0);
             let t_lap_dyn = best_of(reps, || laplacian(&pairs, &phi, &ops_dyn, &mut lap));
-            let t_cache = best_of(reps, || pairs.cache_radial(&ops_dyn));
-            let t_lap_cached = best_of(reps, || laplacian(&pairs, &phi, &ops_dyn, &mut lap));
             let per = |t: f64| t * 1e9 / n as f64;
             println!(
-                "| {n} | {ratio} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
+                "| {n} | {ratio} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
                 pairs.pairs.len() as f64 / n as f64,
                 per(t_nb),
                 per(t_bin),
-                per(t_cache),
                 per(t_lap),
                 per(t_lap_dyn),
-                per(t_lap_cached),
                 per(t_grad)
             );
             std::hint::black_box((&lap, &grad));

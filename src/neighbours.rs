@@ -10,8 +10,7 @@
 //! costs no allocation once the particle count has settled.
 
 use crate::geometry::{Dim, Domain, Vec3};
-use crate::pair_list::{PairList, COLOURS};
-use rayon::prelude::*;
+use crate::pair_list::PairList;
 
 /// One interacting pair: `i < j`, `dx = x_j − x_i` (minimum image), `r = |dx| < radius`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -124,10 +123,8 @@ pub struct CellList {
     cell_of: Vec<u32>,
     /// Strips of cell rows along the last axis (0: none), see `pair_list`.
     strips: usize,
-    /// Scratch of `pair_list`: strip bounds, and each strip's pairs before
-    /// they are joined (a second copy of the pairs: memory for speed).
+    /// Scratch of `pair_list`: strip bounds.
     strip_starts: Vec<usize>,
-    strip_buffers: Vec<Vec<Pair>>,
 }
 
 impl CellList {
@@ -187,18 +184,16 @@ impl CellList {
             sorted: Vec::new(),
             cell_of: Vec::new(),
             strips: {
-                // As many strips as rows allow, each at least `m` rows high, a
-                // multiple of the colours (see `pair_list`).
-                let (rows, m) = (nc[d - 1], CELLS_PER_RADIUS[d - 2]);
-                let s = rows / m / COLOURS * COLOURS;
-                if s >= COLOURS {
+                // As many strips as rows allow, each at least `m` rows high
+                // (see `pair_list`).
+                let s = nc[d - 1] / CELLS_PER_RADIUS[d - 2];
+                if s >= 2 {
                     s
                 } else {
                     0
                 }
             },
             strip_starts: Vec::new(),
-            strip_buffers: Vec::new(),
         })
     }
 
@@ -269,35 +264,28 @@ impl CellList {
         out.clear();
         self.strip_starts.clear();
         let mut starts = std::mem::take(&mut self.strip_starts);
-        if self.strips >= COLOURS && rayon::current_num_threads() > 1 {
-            // Strips in parallel, each into its own buffer, then joined in order:
-            // the list of the serial emission, bit for bit (one thread emits
-            // directly, saving the copy).
-            let mut buffers = std::mem::take(&mut self.strip_buffers);
-            buffers.resize_with(self.strips, Vec::new);
-            let this = &*self;
-            buffers.par_iter_mut().enumerate().for_each(|(k, buf)| {
-                buf.clear();
-                match this.dim {
-                    Dim::Two => this.emit_rows::<2>(this.strip_rows(k), buf),
-                    Dim::Three => this.emit_rows::<3>(this.strip_rows(k), buf),
-                }
-            });
-            out.pairs.reserve(buffers.iter().map(Vec::len).sum());
-            for (k, buf) in buffers.iter().enumerate() {
-                if k > 0 {
-                    starts.push(out.pairs.len());
-                }
-                out.pairs.extend_from_slice(buf);
-            }
-            self.strip_buffers = buffers;
-        } else {
-            match self.dim {
-                Dim::Two => self.emit_pairs::<2>(&mut out.pairs, &mut starts),
-                Dim::Three => self.emit_pairs::<3>(&mut out.pairs, &mut starts),
-            }
+        // Serially: a parallel emission into one buffer per strip, joined
+        // after, measured no faster on two cores (the join copies every pair).
+        match self.dim {
+            Dim::Two => self.emit_pairs::<2>(&mut out.pairs, &mut starts),
+            Dim::Three => self.emit_pairs::<3>(&mut out.pairs, &mut starts),
         }
-        out.set_strips(&starts);
+        // Each particle's strip, from the cell it was binned in.
+        let mut strip_of = out.take_strip_of();
+        strip_of.clear();
+        if self.strips >= 2 {
+            let per_row = if self.dim == Dim::Three {
+                self.nc[0] * self.nc[1]
+            } else {
+                self.nc[0]
+            };
+            strip_of.extend(
+                self.cell_of
+                    .iter()
+                    .map(|&c| self.strip_of_row(c as usize / per_row).expect("strips") as u32),
+            );
+        }
+        out.set_strips(&starts, strip_of);
         self.strip_starts = starts;
         Ok(())
     }
@@ -307,7 +295,7 @@ impl CellList {
     fn strip_of_row(&self, row: usize) -> Option<usize> {
         let axis = self.dim.d() - 1;
         let (rows, strips) = (self.nc[axis], self.strips);
-        (strips >= COLOURS).then(|| ((row + 1) * strips - 1) / rows)
+        (strips >= 2).then(|| ((row + 1) * strips - 1) / rows)
     }
 
     /// Calls `f(j, dx, r)` for every particle `j` of the last rebuild with

@@ -7,13 +7,15 @@
 //! (y in 2D, z in 3D), each strip at least `m` cell rows high, a pair from
 //! its lower slot, whose neighbours lie at most `m` rows ahead: a pair of
 //! strip `k` touches strips `k` and `k + 1` only, and, across a periodic
-//! boundary, strip 0 also touches the last. With the strips coloured
-//! `k mod 3` and their count a multiple of three, strips of one colour
-//! touch disjoint particles: the three colours run one after the other, the
-//! strips of a colour in parallel, each strip's pairs in list order. Every
-//! `out[i]` is then a sum in an order fixed by the grid alone (colour, then
-//! list order), never by the threads. Floating-point addition is not
-//! associative; this is what makes a run's bits independent of `--threads`.
+//! boundary, strip 0 also touches the last. So every strip runs at once,
+//! each in list order, writing a particle of its own strip in `out`, one of
+//! the next strip in a first spill array and one of the last strip (from
+//! strip 0) in a second: each element has one writer. Then each particle
+//! combines `out`, its first spill and its second, in that order. Every sum
+//! is then in an order fixed by the grid alone, never by the threads, and a
+//! single thread walks the pairs in list order, with the locality of a
+//! serial loop. Floating-point addition is not associative; this is what
+//! makes a run's bits independent of `--threads`.
 
 use crate::neighbours::Pair;
 use crate::operators::PairCoefficients;
@@ -24,21 +26,26 @@ use std::sync::atomic::{AtomicI32, AtomicU64};
 /// Particles per rayon task in per-particle loops: large enough that the
 /// task overhead (about a microsecond) stays below 1 % of the work.
 pub const MIN_PARTICLES_PER_TASK: usize = 1024;
-/// Pairs per rayon task in loops over independent pairs.
-const PAIRS_PER_TASK: usize = 8192;
-/// Colours of the strips: a strip and its two neighbours differ.
-pub const COLOURS: usize = 3;
 
 /// Pairs with the strips they were emitted in.
 #[derive(Clone, Debug, Default)]
 pub struct PairList {
     pub pairs: Vec<Pair>,
-    /// Strip `k` holds `pairs[strips[k]..strips[k + 1]]`; fewer than
-    /// `COLOURS + 1` bounds: one serial strip.
+    /// Strip `k` holds `pairs[strips[k]..strips[k + 1]]`.
     strips: Vec<usize>,
-    /// `(g(r), l(r))` of each pair for the operators `radial_of` (see `cache_radial`).
-    radial: Vec<(f64, f64)>,
-    radial_of: usize,
+    /// The strip of each particle (empty: one strip).
+    strip_of: Vec<u32>,
+}
+
+/// Where a pair of strip `k` writes one of its particles.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Target {
+    /// The particle is in strip `k`: `out`.
+    Own,
+    /// In strip `k + 1`: the first spill.
+    Next,
+    /// In the last strip, from strip 0 across a periodic boundary: the second spill.
+    Wrap,
 }
 
 /// Which radial function of the pair coefficients an operator reads.
@@ -50,16 +57,12 @@ pub enum Radial {
     Lap,
 }
 
-/// The identity of an operator set, for the radial cache.
-fn identity<C: PairCoefficients + ?Sized>(c: &C) -> usize {
-    c as *const C as *const () as usize
-}
-
 /// A raw view of `out` for the colour-by-colour scatter.
-struct Shared<T>(*mut T, usize);
-// SAFETY: `for_each_pair` hands out `&mut` to elements that no other task
-// touches at the same time (the strip colouring); the pointer is only a way
-// to give those disjoint elements to tasks the borrow checker cannot see apart.
+struct Shared<T>(*mut T);
+// SAFETY: `for_each_pair_split` hands out `&mut` to elements that no other
+// task touches at the same time (one writer per element, module comment);
+// the pointer only gives those disjoint elements to tasks the borrow checker
+// cannot see apart.
 unsafe impl<T: Send> Sync for Shared<T> {}
 unsafe impl<T: Send> Send for Shared<T> {}
 
@@ -70,7 +73,7 @@ impl PairList {
             pairs,
             ..PairList::default()
         };
-        list.set_strips(&[]);
+        list.set_strips(&[], Vec::new());
         list
     }
 
@@ -78,21 +81,28 @@ impl PairList {
     pub fn clear(&mut self) {
         self.pairs.clear();
         self.strips.clear();
-        self.radial_of = 0;
+        self.strip_of.clear();
     }
 
     /// Sets the strip bounds (first pair of each strip after the first, in
-    /// order). Called by the cell list, which guarantees the colouring
-    /// property (module comment); anything else should pass none.
-    pub(crate) fn set_strips(&mut self, starts: &[usize]) {
+    /// order) and each particle's strip. Called by the cell list, which
+    /// guarantees the property of the module comment; anything else should
+    /// pass none (one strip).
+    pub(crate) fn set_strips(&mut self, starts: &[usize], strip_of: Vec<u32>) {
         self.strips.clear();
         self.strips.push(0);
         self.strips.extend_from_slice(starts);
         self.strips.push(self.pairs.len());
-        if self.strips.len() - 1 < COLOURS || (self.strips.len() - 1) % COLOURS != 0 {
+        self.strip_of = strip_of;
+        if self.strips.len() < 3 || self.strip_of.is_empty() {
             self.strips = vec![0, self.pairs.len()];
+            self.strip_of.clear();
         }
-        self.radial_of = 0;
+    }
+
+    /// The strip buffer of `pair_list`, to be refilled and passed back.
+    pub(crate) fn take_strip_of(&mut self) -> Vec<u32> {
+        std::mem::take(&mut self.strip_of)
     }
 
     /// Strips (1 when the loops run serially).
@@ -110,88 +120,120 @@ impl PairList {
             }
             self.pairs.extend(from.pairs[r].iter().filter(|p| keep(p)));
         }
-        if from.strips.len() > 2 {
-            self.set_strips(&starts);
-        } else {
-            self.set_strips(&[]);
-        }
+        let mut strip_of = std::mem::take(&mut self.strip_of);
+        strip_of.clone_from(&from.strip_of);
+        self.set_strips(&starts, strip_of);
     }
 
     /// Keeps the pairs that `keep` accepts, in their strips.
     pub fn retain(&mut self, keep: impl Fn(&Pair) -> bool) {
         let from = std::mem::take(self);
         self.filter_from(&from, keep);
-        // Reuse the old buffer next time rather than the new one's.
-        self.radial = from.radial;
     }
 
     fn strip_ranges(&self) -> impl Iterator<Item = Range<usize>> + '_ {
         self.strips.windows(2).map(|w| w[0]..w[1])
     }
 
-    /// Evaluates `g(r)` and `l(r)` of `c` once per pair, in parallel: the
-    /// operators called with this same `c` (the same object) then read them
-    /// instead of calling `c` per pair and per operator; any other `c` is
-    /// evaluated afresh. Cleared when the pairs change.
-    pub fn cache_radial<C: PairCoefficients + ?Sized>(&mut self, c: &C) {
-        self.radial.clear();
-        self.radial.resize(self.pairs.len(), (0.0, 0.0));
-        let pairs = &self.pairs;
-        self.radial
-            .par_iter_mut()
-            .with_min_len(PAIRS_PER_TASK)
-            .enumerate()
-            .for_each(|(q, v)| *v = (c.grad_radial(pairs[q].r), c.lap_radial(pairs[q].r)));
-        self.radial_of = identity(c);
-    }
-
-    /// `g(r)` or `l(r)` of pair `q` for `c`: the cached value when `c` is the cached set.
+    /// Where a pair of strip `k` writes particle `i`.
     #[inline]
-    pub fn radial<C: PairCoefficients + ?Sized>(&self, q: usize, c: &C, which: Radial) -> f64 {
-        if self.radial_of != 0 && self.radial_of == identity(c) {
-            match which {
-                Radial::Grad => self.radial[q].0,
-                Radial::Lap => self.radial[q].1,
-            }
+    fn target(&self, k: usize, i: usize) -> Target {
+        if self.strip_of.is_empty() {
+            return Target::Own;
+        }
+        let s = self.strip_of[i] as usize;
+        if s == k {
+            Target::Own
+        } else if s == k + 1 {
+            Target::Next
         } else {
-            match which {
-                Radial::Grad => c.grad_radial(self.pairs[q].r),
-                Radial::Lap => c.lap_radial(self.pairs[q].r),
-            }
+            // Only strip 0 reaches past its successor: across the periodic
+            // boundary, into the last strip. Anything else breaks the one-writer
+            // rule, so it stops here rather than race.
+            assert!(
+                k == 0 && s + 1 == self.strip_count(),
+                "pair of strip {k} reaches particle {i} of strip {s}"
+            );
+            Target::Wrap
         }
     }
 
-    /// Calls `f(q, pair, &mut out[i], &mut out[j])` for every pair `q`,
-    /// colour by colour, the strips of a colour in parallel (module comment).
-    pub fn for_each_pair<T: Send>(&self, out: &mut [T], f: impl Fn(usize, &Pair, &mut T, &mut T) + Sync) {
+    /// `g(r)` or `l(r)` of pair `q` for `c`.
+    #[inline]
+    pub fn radial<C: PairCoefficients + ?Sized>(&self, q: usize, c: &C, which: Radial) -> f64 {
+        let r = self.pairs[q].r;
+        match which {
+            Radial::Grad => c.grad_radial(r),
+            Radial::Lap => c.lap_radial(r),
+        }
+    }
+
+    /// Calls `f(q, pair, a, b)` for every pair `q`, where `a` and `b` are
+    /// the accumulators of its particles `i` and `j`: an element of `out`
+    /// or of a spill (module comment), the spills starting at `identity`;
+    /// then `combine(&mut out[i], spill)` for the first spill and the second.
+    pub fn for_each_pair<T: Send + Sync + Copy>(
+        &self,
+        out: &mut [T],
+        identity: T,
+        combine: impl Fn(&mut T, T) + Sync,
+        f: impl Fn(usize, &Pair, &mut T, &mut T) + Sync,
+    ) {
+        if self.strip_of.is_empty() {
+            self.for_each_pair_split(out, [&mut [], &mut []], f);
+            return;
+        }
+        let n = out.len();
+        let mut next = vec![identity; n];
+        let mut wrap = vec![identity; n];
+        self.for_each_pair_split(out, [&mut next, &mut wrap], f);
+        par_for_each(out, |i, o| {
+            combine(o, next[i]);
+            combine(o, wrap[i]);
+        });
+    }
+
+    /// As `for_each_pair`, leaving the spills uncombined (each must be as long
+    /// as `out` when there are strips; empty otherwise).
+    pub fn for_each_pair_split<T: Send>(
+        &self,
+        out: &mut [T],
+        spills: [&mut [T]; 2],
+        f: impl Fn(usize, &Pair, &mut T, &mut T) + Sync,
+    ) {
         let len = out.len();
-        let shared = Shared(out.as_mut_ptr(), len);
-        let run = |range: Range<usize>| {
-            let shared = &shared;
+        let [next, wrap] = spills;
+        assert!(
+            self.strip_of.is_empty() || (next.len() == len && wrap.len() == len && self.strip_of.len() >= len),
+            "spills of {} and {} for {len} particles",
+            next.len(),
+            wrap.len()
+        );
+        let views = [
+            Shared(out.as_mut_ptr()),
+            Shared(next.as_mut_ptr()),
+            Shared(wrap.as_mut_ptr()),
+        ];
+        let run = |k: usize, range: Range<usize>| {
+            let views = &views;
             for q in range {
                 let p = &self.pairs[q];
                 let (i, j) = (p.i as usize, p.j as usize);
-                assert!(
-                    i != j && i < shared.1 && j < shared.1,
-                    "pair ({i}, {j}) of {len} particles"
-                );
-                // SAFETY: i ≠ j, both in bounds; no other task holds them (colouring).
-                let (a, b) = unsafe { (&mut *shared.0.add(i), &mut *shared.0.add(j)) };
+                assert!(i != j && i < len && j < len, "pair ({i}, {j}) of {len} particles");
+                let (ti, tj) = (self.target(k, i), self.target(k, j));
+                // SAFETY: i ≠ j, both in bounds of their arrays (asserted); no other
+                // task writes the same element of the same array (module comment,
+                // checked by `target`).
+                let (a, b) = unsafe { (&mut *views[ti as usize].0.add(i), &mut *views[tj as usize].0.add(j)) };
                 f(q, p, a, b);
             }
         };
-        if self.strips.len() <= 2 {
-            run(0..self.pairs.len());
+        if self.strip_of.is_empty() {
+            run(0, 0..self.pairs.len());
             return;
         }
         let ranges: Vec<Range<usize>> = self.strip_ranges().collect();
-        for colour in 0..COLOURS {
-            ranges
-                .par_iter()
-                .skip(colour)
-                .step_by(COLOURS)
-                .for_each(|r| run(r.clone()));
-        }
+        ranges.par_iter().enumerate().for_each(|(k, r)| run(k, r.clone()));
     }
 }
 
@@ -241,10 +283,12 @@ mod tests {
         (domain, x)
     }
 
-    /// The colouring property itself: within a colour, no particle is touched
-    /// by two strips, on periodic and walled boxes, 2D and 3D.
+    /// The one-writer property itself: every pair of strip `k` has its
+    /// particles in strip `k`, `k + 1`, or (from strip 0 only) the last
+    /// strip, on periodic and walled boxes, 2D and 3D (`target` panics
+    /// otherwise), and the strips are many enough to share among threads.
     #[test]
-    fn strips_of_one_colour_touch_disjoint_particles() {
+    fn a_pair_reaches_only_its_strip_the_next_and_from_strip_0_the_last() {
         for (dim, periodic, n, r) in [
             (Dim::Two, [true, true, false], 20_000, 0.031),
             (Dim::Two, [false, false, false], 20_000, 0.031),
@@ -257,42 +301,24 @@ mod tests {
             let mut list = PairList::default();
             cells.pair_list(&x, &mut list).unwrap();
             assert!(
-                list.strip_count() >= 3,
+                list.strip_count() >= 4,
                 "{dim:?} {periodic:?}: {} strips",
                 list.strip_count()
             );
-            for colour in 0..COLOURS {
-                let mut owner = vec![usize::MAX; n];
-                for (k, range) in list.strip_ranges().enumerate().skip(colour).step_by(COLOURS) {
-                    for p in &list.pairs[range] {
-                        for i in [p.i as usize, p.j as usize] {
-                            assert!(
-                                owner[i] == usize::MAX || owner[i] == k,
-                                "{dim:?} {periodic:?}: particle {i} in strips {} and {k}",
-                                owner[i]
-                            );
-                            owner[i] = k;
-                        }
+            let mut wraps = 0;
+            for (k, range) in list.strip_ranges().enumerate() {
+                for p in &list.pairs[range] {
+                    for i in [p.i as usize, p.j as usize] {
+                        wraps += usize::from(list.target(k, i) == Target::Wrap);
                     }
                 }
             }
-        }
-    }
-
-    #[test]
-    fn the_parallel_emission_is_the_serial_pair_list() {
-        for (dim, periodic, r) in [
-            (Dim::Two, [true, true, false], 0.031),
-            (Dim::Three, [false, false, false], 0.08),
-        ] {
-            let (domain, x) = random_set(dim, periodic, 20_000, 5);
-            let mut cells = CellList::new(&domain, r).unwrap();
-            let mut serial = Vec::new();
-            cells.pairs(&x, &mut serial).unwrap();
-            let pool = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap();
-            let mut list = PairList::default();
-            pool.install(|| cells.pair_list(&x, &mut list).unwrap());
-            assert_eq!(list.pairs, serial, "{dim:?}");
+            // Pairs across the periodic seam of the strip axis, and only there.
+            assert_eq!(
+                wraps > 0,
+                periodic[dim.d() - 1],
+                "{dim:?} {periodic:?}: {wraps} wrapped"
+            );
         }
     }
 
@@ -310,10 +336,15 @@ mod tests {
                 let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
                 let mut out = vec![0.0; x.len()];
                 pool.install(|| {
-                    list.for_each_pair(&mut out, |_, p, a, b| {
-                        *a += term(p);
-                        *b -= 0.5 * term(p);
-                    })
+                    list.for_each_pair(
+                        &mut out,
+                        0.0,
+                        |o, s| *o += s,
+                        |_, p, a, b| {
+                            *a += term(p);
+                            *b -= 0.5 * term(p);
+                        },
+                    )
                 });
                 out
             })

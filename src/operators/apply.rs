@@ -20,22 +20,27 @@ fn scatter<C, T, const SYMMETRIC: bool>(
     out: &mut [T],
 ) where
     C: PairCoefficients + ?Sized,
-    T: Copy + Default + Send + std::ops::AddAssign + std::ops::SubAssign + std::ops::Mul<f64, Output = T>,
+    T: Copy + Default + Send + Sync + std::ops::AddAssign + std::ops::SubAssign + std::ops::Mul<f64, Output = T>,
 {
     par_for_each(out, |_, o| *o = T::default());
-    list.for_each_pair(out, |q, p, oi, oj| {
-        let k = list.radial(q, c, which);
-        if k == 0.0 {
-            return;
-        }
-        let t = term(p) * k;
-        *oi += t * c.factor(p.j as usize);
-        if SYMMETRIC {
-            *oj += t * c.factor(p.i as usize);
-        } else {
-            *oj -= t * c.factor(p.i as usize);
-        }
-    });
+    list.for_each_pair(
+        out,
+        T::default(),
+        |o, s| *o += s,
+        |q, p, oi, oj| {
+            let k = list.radial(q, c, which);
+            if k == 0.0 {
+                return;
+            }
+            let t = term(p) * k;
+            *oi += t * c.factor(p.j as usize);
+            if SYMMETRIC {
+                *oj += t * c.factor(p.i as usize);
+            } else {
+                *oj -= t * c.factor(p.i as usize);
+            }
+        },
+    );
 }
 
 /// `⟨∇φ⟩_i = Σ_j G_ij (φ_j − φ_i)(x_j − x_i)` (Koshizuka & Oka 1996; docs/MATH.md).
@@ -76,7 +81,8 @@ pub fn directional_derivative<C: PairCoefficients + ?Sized>(
     out: &mut [Vec3],
 ) {
     par_for_each(grad, |_, g| *g = [Vec3::zeros(); 3]);
-    list.for_each_pair(grad, |q, p, gi, gj| {
+    let add = |o: &mut [Vec3; 3], s: [Vec3; 3]| o.iter_mut().zip(s).for_each(|(a, b)| *a += b);
+    list.for_each_pair(grad, [Vec3::zeros(); 3], add, |q, p, gi, gj| {
         let g = list.radial(q, c, Radial::Grad);
         if g == 0.0 {
             return;
@@ -118,12 +124,17 @@ pub fn gradient_pmin<C: PairCoefficients + ?Sized>(
 /// `φ̂_i`: the minimum of `φ` over `i` and its neighbours within `radius`.
 pub fn local_minimum(list: &PairList, phi: &[f64], radius: f64, phi_min: &mut [f64]) {
     phi_min.copy_from_slice(phi);
-    list.for_each_pair(phi_min, |_, p, mi, mj| {
-        if p.r < radius {
-            *mi = mi.min(phi[p.j as usize]);
-            *mj = mj.min(phi[p.i as usize]);
-        }
-    });
+    list.for_each_pair(
+        phi_min,
+        f64::INFINITY,
+        |o, s| *o = o.min(s),
+        |_, p, mi, mj| {
+            if p.r < radius {
+                *mi = mi.min(phi[p.j as usize]);
+                *mj = mj.min(phi[p.i as usize]);
+            }
+        },
+    );
 }
 
 /// Adds `(φ_i − φ̂_i) Σ_j G_ij (x_j − x_i)` to `out`: Koshizuka's repulsive
@@ -135,15 +146,20 @@ pub fn add_pmin_term<C: PairCoefficients + ?Sized>(
     phi_min: &[f64],
     out: &mut [Vec3],
 ) {
-    list.for_each_pair(out, |q, p, oi, oj| {
-        let (i, j) = (p.i as usize, p.j as usize);
-        let g = list.radial(q, c, Radial::Grad);
-        if g == 0.0 {
-            return;
-        }
-        *oi += (g * c.factor(j) * (phi[i] - phi_min[i])) * p.dx;
-        *oj -= (g * c.factor(i) * (phi[j] - phi_min[j])) * p.dx;
-    });
+    list.for_each_pair(
+        out,
+        Vec3::zeros(),
+        |o, s| *o += s,
+        |q, p, oi, oj| {
+            let (i, j) = (p.i as usize, p.j as usize);
+            let g = list.radial(q, c, Radial::Grad);
+            if g == 0.0 {
+                return;
+            }
+            *oi += (g * c.factor(j) * (phi[i] - phi_min[i])) * p.dx;
+            *oj -= (g * c.factor(i) * (phi[j] - phi_min[j])) * p.dx;
+        },
+    );
 }
 
 /// CMPS, Khayyer & Gotoh (2008): `⟨∇φ⟩_i = Σ_j G_ij [(φ_i − φ̂_i) + (φ_j − φ̂_j)](x_j − x_i)`,
@@ -178,16 +194,21 @@ pub fn symmetric_gradient<C: PairCoefficients + ?Sized>(
     out: &mut [Vec3],
 ) {
     par_for_each(out, |_, o| *o = Vec3::zeros());
-    list.for_each_pair(out, |q, p, oi, oj| {
-        let (i, j) = (p.i as usize, p.j as usize);
-        let g = list.radial(q, c, Radial::Grad);
-        if g == 0.0 {
-            return;
-        }
-        let s = g * (phi[i] / (rho[i] * rho[i]) + phi[j] / (rho[j] * rho[j])) * p.dx;
-        *oi += (rho[i] * mass[j]) * s;
-        *oj -= (rho[j] * mass[i]) * s;
-    });
+    list.for_each_pair(
+        out,
+        Vec3::zeros(),
+        |o, s| *o += s,
+        |q, p, oi, oj| {
+            let (i, j) = (p.i as usize, p.j as usize);
+            let g = list.radial(q, c, Radial::Grad);
+            if g == 0.0 {
+                return;
+            }
+            let s = g * (phi[i] / (rho[i] * rho[i]) + phi[j] / (rho[j] * rho[j])) * p.dx;
+            *oi += (rho[i] * mass[j]) * s;
+            *oj -= (rho[j] * mass[i]) * s;
+        },
+    );
 }
 
 #[cfg(test)]

@@ -224,7 +224,11 @@ impl DensitySum {
         };
         // The sum and the count of each particle, side by side for one pass.
         let mut acc: Vec<(f64, u32)> = vec![(self_w, 0); ratio.len()];
-        pairs.for_each_pair(&mut acc, |_, p, ai, aj| {
+        let combine = |o: &mut (f64, u32), s: (f64, u32)| {
+            o.0 += s.0;
+            o.1 += s.1;
+        };
+        pairs.for_each_pair(&mut acc, (0.0, 0), combine, |_, p, ai, aj| {
             if p.r < radius {
                 let w = w(p.r);
                 ai.0 += w;

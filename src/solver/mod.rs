@@ -370,7 +370,6 @@ impl<'s> Projection<'s> {
         }
         stages::wrap_periodic(&self.domain, &mut state.x);
         self.cells.pair_list(&state.x, &mut self.pairs)?;
-        self.pairs.cache_radial(self.disc.ops.as_ref());
         self.pressure_pairs.clear();
         let kind = &state.kind;
         if self.stages.walls {
@@ -384,7 +383,6 @@ impl<'s> Projection<'s> {
                     ki != Kind::Dummy && kj != Kind::Dummy
                 }
             });
-            self.pressure_pairs.cache_radial(self.disc.ops.as_ref());
             if mirror {
                 let r = self.disc.ops.radius();
                 mirror::entries(
@@ -507,7 +505,6 @@ impl<'s> Projection<'s> {
             let (fs, kind) = (&state.free_surface, &state.kind);
             let dry = |i: u32| kind[i as usize] != Kind::Fluid && fs[i as usize];
             self.pressure_pairs.retain(|p| !dry(p.i) && !dry(p.j));
-            self.pressure_pairs.cache_radial(self.disc.ops.as_ref());
         }
         self.times.free_surface += t.elapsed().as_secs_f64();
 

@@ -92,8 +92,9 @@ pub struct PressureSolver<'s> {
     row_of: Vec<i32>,
     /// Unknown → particle.
     particle_of: Vec<u32>,
-    /// Per particle: its row's sums while the matrix is built.
-    sums: Vec<RowSums>,
+    /// Per particle: its row's sums while the matrix is built, in three
+    /// parts (own strip, the strip before, strip 0; see `PairList`).
+    sums: [Vec<RowSums>; 3],
     /// The rows' entries before they are sorted and compacted.
     entry_cols: Vec<i32>,
     entry_vals: Vec<f64>,
@@ -124,7 +125,7 @@ impl<'s> PressureSolver<'s> {
             policy,
             row_of: Vec::new(),
             particle_of: Vec::new(),
-            sums: Vec::new(),
+            sums: Default::default(),
             entry_cols: Vec::new(),
             entry_vals: Vec::new(),
             touches_known: Vec::new(),
@@ -176,20 +177,25 @@ impl<'s> PressureSolver<'s> {
         let first = rank * (m / size) + rank.min(m % size);
         let owned = first as i32..(first + local) as i32;
 
-        // Rows of the owned unknowns as CSR: count, offset, fill (pairs colour
-        // by colour in parallel, images serially), then sort each row by
-        // column with repeats summed, rows in parallel. Per-particle sums
-        // (`RowSums`) run in an order fixed by the pair list, not the threads.
+        // Rows of the owned unknowns as CSR: count, offset, fill (pairs strip
+        // by strip in parallel, images serially), then each row sorted by
+        // column with repeats summed, rows in parallel. A particle's sums come
+        // in three parts, from its own strip, the strip before and strip 0
+        // (`PairList`); each part fills its own stretch of the row.
         let row_of = &self.row_of;
         let own = |r: i32| owned.contains(&r);
-        self.sums.clear();
-        self.sums.resize(n, RowSums::default());
+        let [mine, next, wrap] = &mut self.sums;
+        let parts = if pairs.strip_count() > 1 { n } else { 0 };
+        for (v, len) in [(&mut *mine, n), (&mut *next, parts), (&mut *wrap, parts)] {
+            v.clear();
+            v.resize(len, RowSums::default());
+        }
         let dirichlet_pair = pairs
             .pairs
             .par_iter()
             .with_min_len(8192)
             .any(|p| (row_of[p.i as usize] >= 0) != (row_of[p.j as usize] >= 0));
-        pairs.for_each_pair(&mut self.sums, |_, p, si, sj| {
+        pairs.for_each_pair_split(mine, [next, wrap], |_, p, si: &mut RowSums, sj| {
             let (ri, rj) = (row_of[p.i as usize], row_of[p.j as usize]);
             if ri >= 0 && rj >= 0 {
                 si.count += 1;
@@ -203,23 +209,30 @@ impl<'s> PressureSolver<'s> {
             if ri >= 0 && own(ri) {
                 dirichlet_neighbour |= ra < 0;
                 if ra >= 0 {
-                    self.sums[e.i as usize].count += 1;
+                    mine[e.i as usize].count += 1;
                 }
             }
         }
-        // Each owned row: the diagonal in its first slot, its entries from the second.
+        // Each owned row: the diagonal in its first slot, then the stretches of
+        // its three parts (unused slots, of pairs beyond the Laplacian's radius,
+        // keep column −1).
         let mut row_ptr = Vec::with_capacity(local + 1);
         let mut acc = 0i32;
         for k in 0..local {
             let i = self.particle_of[first + k] as usize;
             row_ptr.push(acc);
-            self.sums[i].cursor = acc + 1;
-            self.sums[i].diag = diag;
-            acc += self.sums[i].count + 1;
+            acc += 1;
+            mine[i].diag = diag;
+            for part in [&mut *mine, &mut *next, &mut *wrap] {
+                if let Some(s) = part.get_mut(i) {
+                    s.cursor = acc;
+                    acc += s.count;
+                }
+            }
         }
         row_ptr.push(acc);
         self.entry_cols.clear();
-        self.entry_cols.resize(acc as usize, 0);
+        self.entry_cols.resize(acc as usize, -1);
         self.entry_vals.clear();
         self.entry_vals.resize(acc as usize, 0.0);
         {
@@ -230,7 +243,7 @@ impl<'s> PressureSolver<'s> {
                 vals[*at as usize].store(v.to_bits(), Ordering::Relaxed);
                 *at += 1;
             };
-            pairs.for_each_pair(&mut self.sums, |q, p, si, sj| {
+            pairs.for_each_pair_split(mine, [next, wrap], |q, p, si, sj| {
                 let (i, j) = (p.i as usize, p.j as usize);
                 let (ri, rj) = (row_of[i], row_of[j]);
                 if ri < 0 && rj < 0 {
@@ -268,7 +281,7 @@ impl<'s> PressureSolver<'s> {
                     continue;
                 }
                 let lia = l * ops.factor(a);
-                let s = &mut self.sums[i];
+                let s = &mut mine[i];
                 s.diag += lia;
                 if ra >= 0 {
                     put(&mut s.cursor, ra, -lia);
@@ -278,26 +291,43 @@ impl<'s> PressureSolver<'s> {
                 }
             }
         }
-        // The diagonal, the right-hand side and the guess of each row; then
-        // each row sorted by column, repeats summed in the order they came.
+        // Each row's parts combined (own, the strip before, strip 0, in that
+        // order): its diagonal, right-hand side, guess and known flag; then the
+        // row sorted by column, repeats summed in the order they came.
         let particle_of = &self.particle_of[first..first + local];
-        let sums = &self.sums;
+        let (mine, next, wrap) = (&*mine, &*next, &*wrap);
+        let whole = |i: usize| {
+            let mut s = mine[i];
+            for part in [next, wrap] {
+                if let Some(o) = part.get(i) {
+                    s.diag += o.diag;
+                    s.known += o.known;
+                    s.touches |= o.touches;
+                }
+            }
+            s
+        };
         let mut rhs = vec![0.0; local];
         let mut guess = vec![0.0; local];
+        let mut diagonal = vec![0.0; local];
         self.touches_known.clear();
         self.touches_known.resize(local, false);
         let start_guess: &[f64] = p;
         rhs.par_iter_mut()
             .zip(guess.par_iter_mut())
+            .zip(diagonal.par_iter_mut())
             .zip(self.touches_known.par_iter_mut())
             .enumerate()
             .with_min_len(MIN_PARTICLES_PER_TASK)
-            .for_each(|(k, ((b, g), t))| {
+            .for_each(|(k, (((b, g), d), t))| {
                 let i = particle_of[k] as usize;
-                let s = &sums[i];
-                // A particle with no neighbour in the Laplacian's support: its
-                // known value (its diagonal is then 1, below).
-                *b = if s.diag <= 0.0 { known[i] } else { -source[i] + s.known };
+                let s = whole(i);
+                // A particle with no neighbour in the Laplacian's support: its known value.
+                (*d, *b) = if s.diag <= 0.0 {
+                    (1.0, known[i])
+                } else {
+                    (s.diag, -source[i] + s.known)
+                };
                 *g = start_guess[i];
                 *t = s.touches;
             });
@@ -313,14 +343,14 @@ impl<'s> PressureSolver<'s> {
                 .for_each_init(
                     || (Vec::<u64>::new(), Vec::<(i32, f64)>::new()),
                     |(keys, merged), (k, len)| {
-                        let i = particle_of[k] as usize;
-                        let s = &sums[i];
-                        let d = if s.diag <= 0.0 { 1.0 } else { s.diag };
-                        let (a, e) = (row_ptr[k] as usize, s.cursor as usize);
+                        let (a, e) = (row_ptr[k] as usize, row_ptr[k + 1] as usize);
                         cols[a].store((first + k) as i32, Ordering::Relaxed);
-                        vals[a].store(d.to_bits(), Ordering::Relaxed);
+                        vals[a].store(diagonal[k].to_bits(), Ordering::Relaxed);
                         keys.clear();
-                        keys.extend((a..e).map(|x| ((cols[x].load(Ordering::Relaxed) as u64) << 32) | (x - a) as u64));
+                        keys.extend((a..e).filter_map(|x| {
+                            let c = cols[x].load(Ordering::Relaxed);
+                            (c >= 0).then(|| ((c as u64) << 32) | (x - a) as u64)
+                        }));
                         keys.sort_unstable();
                         merged.clear();
                         for key in keys.iter() {

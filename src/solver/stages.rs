@@ -68,7 +68,11 @@ pub fn shifting<C: PairCoefficients + ?Sized>(
     let (d_coef, max_shift) = (size.d, size.max);
     // ∇C_i, and whether a free-surface fluid particle is among the neighbours.
     par_for_each(grad_c, |_, g| *g = (Vec3::zeros(), false));
-    pairs.for_each_pair(grad_c, |q, p, gi, gj| {
+    let combine = |o: &mut (Vec3, bool), s: (Vec3, bool)| {
+        o.0 += s.0;
+        o.1 |= s.1;
+    };
+    pairs.for_each_pair(grad_c, (Vec3::zeros(), false), combine, |q, p, gi, gj| {
         let g = pairs.radial(q, ops, Radial::Grad);
         if g == 0.0 {
             return;
