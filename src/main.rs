@@ -129,8 +129,12 @@ fn set_threads(threads: Option<usize>, ranks: usize) -> anyhow::Result<()> {
         }
     };
     std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+    // The main thread (PETSc's) is worker 0: a parallel loop runs on it, with
+    // no hand-over to a pool thread and back, and on one thread nothing
+    // else runs at all, not even a pool thread spinning while PETSc solves.
     rayon::ThreadPoolBuilder::new()
         .num_threads(n)
+        .use_current_thread()
         .build_global()
         .map_err(|e| anyhow::anyhow!("cannot start {n} threads: {e}"))
 }

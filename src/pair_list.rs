@@ -35,6 +35,24 @@ pub struct PairList {
     strips: Vec<usize>,
     /// The strip of each particle (empty: one strip).
     strip_of: Vec<u32>,
+    /// Room for the spills of `for_each_pair`, reused across calls.
+    scratch: Scratch,
+}
+
+/// Words for the spills of `for_each_pair` (any `T` up to 8-byte alignment).
+#[derive(Default)]
+struct Scratch(std::sync::Mutex<Vec<u64>>);
+
+impl Clone for Scratch {
+    fn clone(&self) -> Scratch {
+        Scratch::default()
+    }
+}
+
+impl std::fmt::Debug for Scratch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Scratch")
+    }
 }
 
 /// Where a pair of strip `k` writes one of its particles.
@@ -184,9 +202,29 @@ impl PairList {
             return;
         }
         let n = out.len();
-        let mut next = vec![identity; n];
-        let mut wrap = vec![identity; n];
-        self.for_each_pair_split(out, [&mut next, &mut wrap], f);
+        // The spills in the list's scratch (no allocation once it has grown),
+        // or in a fresh buffer if a loop runs inside another.
+        let mut fresh = Vec::new();
+        let mut guard = self.scratch.0.try_lock().ok();
+        let words = (2 * n * std::mem::size_of::<T>()).div_ceil(8);
+        let buffer: &mut Vec<u64> = guard.as_deref_mut().unwrap_or(&mut fresh);
+        if buffer.len() < words {
+            buffer.resize(words, 0);
+        }
+        assert!(std::mem::align_of::<T>() <= std::mem::align_of::<u64>());
+        // SAFETY: the buffer has room for 2n values of T, suitably aligned
+        // (asserted); it is borrowed exclusively here; as MaybeUninit nothing
+        // is read before it is written just below.
+        let slots =
+            unsafe { std::slice::from_raw_parts_mut(buffer.as_mut_ptr() as *mut std::mem::MaybeUninit<T>, 2 * n) };
+        slots.par_iter_mut().with_min_len(MIN_PARTICLES_PER_TASK).for_each(|s| {
+            s.write(identity);
+        });
+        // SAFETY: every slot now holds a T; T is Copy, so nothing is dropped.
+        let spills = unsafe { std::slice::from_raw_parts_mut(slots.as_mut_ptr() as *mut T, 2 * n) };
+        let (next, wrap) = spills.split_at_mut(n);
+        self.for_each_pair_split(out, [next, wrap], f);
+        let (next, wrap) = (&*next, &*wrap);
         par_for_each(out, |i, o| {
             combine(o, next[i]);
             combine(o, wrap[i]);
