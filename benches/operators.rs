@@ -23,6 +23,7 @@ fn best_of(reps: usize, mut f: impl FnMut()) -> f64 {
 }
 
 fn main() {
+    mpsph::threads::init(None, 1).expect("threads");
     println!("threads: {}", rayon::current_num_threads());
     println!("| N | r_e/l0 | pairs/particle | neighbours ns/particle | (of which binning) | MPS Laplacian ns/particle | (dyn Weight) | MPS gradient ns/particle |");
     println!("|---|---|---|---|---|---|---|---|");

@@ -22,6 +22,7 @@ fn scene(file: &str, spacing: f64) -> Scene {
 
 fn main() {
     let session = Session::init(&[]).expect("PETSc");
+    mpsph::threads::init(None, session.size()).expect("threads");
     let cases = [
         ("taylor_green.toml", 0.01, 20),
         ("taylor_green.toml", 1.0 / 316.0, 10),

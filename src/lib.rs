@@ -18,6 +18,7 @@ pub mod reference;
 pub mod scene;
 pub mod solver;
 pub mod study;
+pub mod threads;
 
 /// The process's start, as early as `main` can take it (see [`process_seconds`]).
 static PROCESS_START: std::sync::OnceLock<std::time::Instant> = std::sync::OnceLock::new();

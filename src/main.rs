@@ -20,7 +20,8 @@ PETSc options:
   -pc_hypre_boomeramg_P_max 4 (strong threshold 0.25 in 2D, 0.5 in 3D).
   -log_view, -help and -options_left behave as in any PETSc program; options
   no solver read are reported at the end of the run.
-Parallel runs: mpirun -n K mpsph ... (PETSc distributes the matrix rows).";
+Parallel runs: mpirun -n K mpsph ... (PETSc distributes the matrix rows);
+--threads N for the particle stages of each rank (same bits on any count).";
 
 #[derive(Parser, Debug)]
 #[command(name = "mpsph", version, about = "MPS and ISPH incompressible free-surface particle flows, pressure solved by PETSc", after_help = PETSC_HELP)]
@@ -94,7 +95,7 @@ fn with_petsc(
     f: impl FnOnce(&Session) -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
     let session = Session::init(petsc)?;
-    set_threads(threads, session.size())?;
+    mpsph::threads::init(threads, session.size())?;
     let result = f(&session);
     if let Err(e) = &result {
         if session.size() > 1 {
@@ -110,40 +111,11 @@ fn with_petsc(
     result
 }
 
-/// Sizes rayon's pool: `--threads`, else `RAYON_NUM_THREADS`, else the
-/// machine's cores divided among `ranks` MPI ranks (at least one each). The
-/// count is also exported as `RAYON_NUM_THREADS`, so that the runs a study
-/// starts inherit it.
-fn set_threads(threads: Option<usize>, ranks: usize) -> anyhow::Result<()> {
-    if threads == Some(0) {
-        anyhow::bail!("--threads must be at least 1 (got 0)");
-    }
-    let from_env = std::env::var("RAYON_NUM_THREADS")
-        .ok()
-        .and_then(|v| v.parse::<usize>().ok());
-    let n = match threads.or(from_env).filter(|&n| n > 0) {
-        Some(n) => n,
-        None => {
-            let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-            (cores / ranks.max(1)).max(1)
-        }
-    };
-    std::env::set_var("RAYON_NUM_THREADS", n.to_string());
-    // The main thread (PETSc's) is worker 0: a parallel loop runs on it, with
-    // no hand-over to a pool thread and back, and on one thread nothing
-    // else runs at all, not even a pool thread spinning while PETSc solves.
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(n)
-        .use_current_thread()
-        .build_global()
-        .map_err(|e| anyhow::anyhow!("cannot start {n} threads: {e}"))
-}
-
 fn main() -> ExitCode {
     mpsph::mark_process_start();
     let cli = Cli::parse();
     let threads = cli.threads;
-    let one_rank = |f: &dyn Fn() -> anyhow::Result<()>| set_threads(threads, 1).and_then(|_| f());
+    let one_rank = |f: &dyn Fn() -> anyhow::Result<()>| mpsph::threads::init(threads, 1).and_then(|_| f());
     let result = match cli.command {
         Command::Poisson { args, petsc } => with_petsc(&petsc, threads, |s| commands::poisson::run(s, &args)),
         Command::Run { args, petsc } => with_petsc(&petsc, threads, |s| commands::run::run(s, &args).map(|_| ())),
