@@ -606,20 +606,19 @@ impl<'s> Projection<'s> {
         if self.mirror_walls {
             // A wall particle shows the pressure of the fluid at its mirror image
             // (nearest fluid particle within l0), hydrostatically carried over.
-            let (cells, kind, x, walls, l0) = (&self.cells, &state.kind, &state.x, &self.walls, self.l0);
-            for i in 0..n {
-                if kind[i] == Kind::Fluid {
-                    continue;
+            let (cells, kind, x, walls, l0, pi) = (&self.cells, &state.kind, &state.x, &self.walls, self.l0, &self.pi);
+            par_for_each(&mut state.p, |i, p| {
+                if kind[i] != Kind::Fluid {
+                    let m = stages::mirror_point(walls, l0, &x[i]);
+                    let mut best = (l0, None);
+                    cells.for_each_near(&m, |j, _, r| {
+                        if kind[j] == Kind::Fluid && r < best.0 {
+                            best = (r, Some(j));
+                        }
+                    });
+                    *p = best.1.map_or(0.0, |j| pi[j] + rho * g.dot(&x[i]));
                 }
-                let m = stages::mirror_point(walls, l0, &x[i]);
-                let mut best = (l0, None);
-                cells.for_each_near(&m, |j, _, r| {
-                    if kind[j] == Kind::Fluid && r < best.0 {
-                        best = (r, Some(j));
-                    }
-                });
-                state.p[i] = best.1.map_or(0.0, |j| self.pi[j] + rho * g.dot(&x[i]));
-            }
+            });
         }
         match pc.gradient {
             Gradient::Pmin | Gradient::Difference => {

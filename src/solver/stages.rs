@@ -161,15 +161,14 @@ pub fn mirror_wall_velocities(
     kind: &[Kind],
     x: &[Vec3],
     u: &mut [Vec3],
-    fluid_velocity_at: impl Fn(&Vec3) -> Option<Vec3>,
+    fluid_velocity_at: impl Fn(&Vec3) -> Option<Vec3> + Sync,
 ) {
-    for i in 0..x.len() {
-        if kind[i] == Kind::Fluid {
-            continue;
+    par_for_each(&mut u[..x.len()], |i, u| {
+        if kind[i] != Kind::Fluid {
+            let m = mirror_point(planes, l0, &x[i]);
+            *u = fluid_velocity_at(&m).map_or(Vec3::zeros(), |v| -v);
         }
-        let m = mirror_point(planes, l0, &x[i]);
-        u[i] = fluid_velocity_at(&m).map_or(Vec3::zeros(), |v| -v);
-    }
+    });
 }
 
 /// Puts back every fluid particle that crossed a wall's limit, `margin`
