@@ -231,6 +231,23 @@ impl PairList {
         });
     }
 
+    /// `for_each_pair` over the pairs where `c`'s radial function `which` is
+    /// not zero, handing `f` its value `k(r)`: the loop of every pair operator.
+    pub fn for_each_weighted_pair<T: Send + Sync + Copy, C: PairCoefficients + ?Sized>(
+        &self,
+        (c, which): (&C, Radial),
+        out: &mut [T],
+        (identity, combine): (T, impl Fn(&mut T, T) + Sync),
+        f: impl Fn(&Pair, f64, &mut T, &mut T) + Sync,
+    ) {
+        self.for_each_pair(out, identity, combine, |q, p, a, b| {
+            let k = self.radial(q, c, which);
+            if k != 0.0 {
+                f(p, k, a, b);
+            }
+        });
+    }
+
     /// As `for_each_pair`, leaving the spills uncombined (each must be as long
     /// as `out` when there are strips; empty otherwise).
     pub fn for_each_pair_split<T: Send>(

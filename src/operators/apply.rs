@@ -23,24 +23,15 @@ fn scatter<C, T, const SYMMETRIC: bool>(
     T: Copy + Default + Send + Sync + std::ops::AddAssign + std::ops::SubAssign + std::ops::Mul<f64, Output = T>,
 {
     par_for_each(out, |_, o| *o = T::default());
-    list.for_each_pair(
-        out,
-        T::default(),
-        |o, s| *o += s,
-        |q, p, oi, oj| {
-            let k = list.radial(q, c, which);
-            if k == 0.0 {
-                return;
-            }
-            let t = term(p) * k;
-            *oi += t * c.factor(p.j as usize);
-            if SYMMETRIC {
-                *oj += t * c.factor(p.i as usize);
-            } else {
-                *oj -= t * c.factor(p.i as usize);
-            }
-        },
-    );
+    list.for_each_weighted_pair((c, which), out, (T::default(), |o, s| *o += s), |p, k, oi, oj| {
+        let t = term(p) * k;
+        *oi += t * c.factor(p.j as usize);
+        if SYMMETRIC {
+            *oj += t * c.factor(p.i as usize);
+        } else {
+            *oj -= t * c.factor(p.i as usize);
+        }
+    });
 }
 
 /// `⟨∇φ⟩_i = Σ_j G_ij (φ_j − φ_i)(x_j − x_i)` (Koshizuka & Oka 1996; docs/MATH.md).
@@ -82,11 +73,7 @@ pub fn directional_derivative<C: PairCoefficients + ?Sized>(
 ) {
     par_for_each(grad, |_, g| *g = [Vec3::zeros(); 3]);
     let add = |o: &mut [Vec3; 3], s: [Vec3; 3]| o.iter_mut().zip(s).for_each(|(a, b)| *a += b);
-    list.for_each_pair(grad, [Vec3::zeros(); 3], add, |q, p, gi, gj| {
-        let g = list.radial(q, c, Radial::Grad);
-        if g == 0.0 {
-            return;
-        }
+    list.for_each_weighted_pair((c, Radial::Grad), grad, ([Vec3::zeros(); 3], add), |p, g, gi, gj| {
         let du = u[p.j as usize] - u[p.i as usize];
         let (fi, fj) = (c.factor(p.i as usize), c.factor(p.j as usize));
         for k in 0..dim {
@@ -146,16 +133,12 @@ pub fn add_pmin_term<C: PairCoefficients + ?Sized>(
     phi_min: &[f64],
     out: &mut [Vec3],
 ) {
-    list.for_each_pair(
+    list.for_each_weighted_pair(
+        (c, Radial::Grad),
         out,
-        Vec3::zeros(),
-        |o, s| *o += s,
-        |q, p, oi, oj| {
+        (Vec3::zeros(), |o, s| *o += s),
+        |p, g, oi, oj| {
             let (i, j) = (p.i as usize, p.j as usize);
-            let g = list.radial(q, c, Radial::Grad);
-            if g == 0.0 {
-                return;
-            }
             *oi += (g * c.factor(j) * (phi[i] - phi_min[i])) * p.dx;
             *oj -= (g * c.factor(i) * (phi[j] - phi_min[j])) * p.dx;
         },
@@ -194,16 +177,12 @@ pub fn symmetric_gradient<C: PairCoefficients + ?Sized>(
     out: &mut [Vec3],
 ) {
     par_for_each(out, |_, o| *o = Vec3::zeros());
-    list.for_each_pair(
+    list.for_each_weighted_pair(
+        (c, Radial::Grad),
         out,
-        Vec3::zeros(),
-        |o, s| *o += s,
-        |q, p, oi, oj| {
+        (Vec3::zeros(), |o, s| *o += s),
+        |p, g, oi, oj| {
             let (i, j) = (p.i as usize, p.j as usize);
-            let g = list.radial(q, c, Radial::Grad);
-            if g == 0.0 {
-                return;
-            }
             let s = g * (phi[i] / (rho[i] * rho[i]) + phi[j] / (rho[j] * rho[j])) * p.dx;
             *oi += (rho[i] * mass[j]) * s;
             *oj -= (rho[j] * mass[i]) * s;

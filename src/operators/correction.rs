@@ -25,15 +25,11 @@ pub fn correction_matrices<C: PairCoefficients + ?Sized>(pairs: &PairList, c: &C
 /// `M_i = Σ_j G_ij (x_j − x_i)(x_j − x_i)ᵀ` (not inverted), overwriting `out`.
 pub fn moment_matrices<C: PairCoefficients + ?Sized>(pairs: &PairList, c: &C, out: &mut [Matrix3<f64>]) {
     par_for_each(out, |_, m| *m = Matrix3::zeros());
-    pairs.for_each_pair(
+    pairs.for_each_weighted_pair(
+        (c, Radial::Grad),
         out,
-        Matrix3::zeros(),
-        |o, s| *o += s,
-        |q, p, mi, mj| {
-            let g = pairs.radial(q, c, Radial::Grad);
-            if g == 0.0 {
-                return;
-            }
+        (Matrix3::zeros(), |o, s| *o += s),
+        |p, g, mi, mj| {
             let outer = p.dx * p.dx.transpose();
             *mi += (g * c.factor(p.j as usize)) * outer;
             *mj += (g * c.factor(p.i as usize)) * outer;
@@ -124,15 +120,11 @@ pub fn corrected_divergence<C: PairCoefficients + ?Sized>(
     out: &mut [f64],
 ) {
     par_for_each(tensor, |_, m| *m = Matrix3::zeros());
-    pairs.for_each_pair(
+    pairs.for_each_weighted_pair(
+        (c, Radial::Grad),
         tensor,
-        Matrix3::zeros(),
-        |o, s| *o += s,
-        |q, p, ti, tj| {
-            let g = pairs.radial(q, c, Radial::Grad);
-            if g == 0.0 {
-                return;
-            }
+        (Matrix3::zeros(), |o, s| *o += s),
+        |p, g, ti, tj| {
             let (i, j) = (p.i as usize, p.j as usize);
             let t = g * p.dx * (u[j] - u[i]).transpose();
             *ti += c.factor(j) * t;

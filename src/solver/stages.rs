@@ -72,23 +72,24 @@ pub fn shifting<C: PairCoefficients + ?Sized>(
         o.0 += s.0;
         o.1 |= s.1;
     };
-    pairs.for_each_pair(grad_c, (Vec3::zeros(), false), combine, |q, p, gi, gj| {
-        let g = pairs.radial(q, ops, Radial::Grad);
-        if g == 0.0 {
-            return;
-        }
-        let (i, j) = (p.i as usize, p.j as usize);
-        gi.0 += (g * ops.factor(j)) * p.dx;
-        gj.0 -= (g * ops.factor(i)) * p.dx;
-        if let Some(fs) = free_surface {
-            if fs[i] && kind[i] == Kind::Fluid {
-                gj.1 = true;
+    pairs.for_each_weighted_pair(
+        (ops, Radial::Grad),
+        grad_c,
+        ((Vec3::zeros(), false), combine),
+        |p, g, gi, gj| {
+            let (i, j) = (p.i as usize, p.j as usize);
+            gi.0 += (g * ops.factor(j)) * p.dx;
+            gj.0 -= (g * ops.factor(i)) * p.dx;
+            if let Some(fs) = free_surface {
+                if fs[i] && kind[i] == Kind::Fluid {
+                    gj.1 = true;
+                }
+                if fs[j] && kind[j] == Kind::Fluid {
+                    gi.1 = true;
+                }
             }
-            if fs[j] && kind[j] == Kind::Fluid {
-                gi.1 = true;
-            }
-        }
-    });
+        },
+    );
     let grad_c = &*grad_c;
     par_for_each(out, |i, o| {
         if kind[i] != Kind::Fluid {
