@@ -67,3 +67,12 @@ fn one_two_and_three_threads_give_the_same_bits() {
         }
     }
 }
+
+#[test]
+fn zero_threads_is_refused_before_anything_is_written() {
+    let dir = scratch("threads_zero");
+    let (ok, _, e) = run(mpsph().args(["run", "--threads", "0", "--quiet", "--out"]).arg(&dir));
+    assert!(!ok, "--threads 0 ran");
+    assert!(e.contains("--threads must be at least 1"), "{e}");
+    assert!(!dir.join("summary.json").exists(), "a summary was written");
+}

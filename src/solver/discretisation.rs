@@ -157,8 +157,9 @@ impl Discretisation {
     }
 
     /// `n_i / n0` (or `ρ_i / ρ0`) and the neighbour count within the density radius.
-    pub fn density_ratio(&self, pairs: &PairList, ratio: &mut [f64], count: &mut [u32]) {
-        self.density.ratio(pairs, ratio, count);
+    /// `acc` is scratch, kept by the caller across steps.
+    pub fn density_ratio(&self, pairs: &PairList, ratio: &mut [f64], count: &mut [u32], acc: &mut Vec<(f64, u32)>) {
+        self.density.ratio(pairs, ratio, count, acc);
     }
 
     /// The time derivative of the density ratio for velocities `u`, `(1/n0) Dn/Dt`.
@@ -208,7 +209,7 @@ impl DensitySum {
         }
     }
 
-    fn ratio(&self, pairs: &PairList, ratio: &mut [f64], count: &mut [u32]) {
+    fn ratio(&self, pairs: &PairList, ratio: &mut [f64], count: &mut [u32], acc: &mut Vec<(f64, u32)>) {
         type Shape<'a> = Box<dyn Fn(f64) -> f64 + Sync + 'a>;
         let (radius, self_w, scale, w): (f64, f64, f64, Shape) = match self {
             DensitySum::Weight { weight, re, self_w, n0 } => (*re, *self_w, *n0, Box::new(move |r| weight.w(r / re))),
@@ -223,12 +224,13 @@ impl DensitySum {
             }
         };
         // The sum and the count of each particle, side by side for one pass.
-        let mut acc: Vec<(f64, u32)> = vec![(self_w, 0); ratio.len()];
+        acc.clear();
+        acc.resize(ratio.len(), (self_w, 0));
         let combine = |o: &mut (f64, u32), s: (f64, u32)| {
             o.0 += s.0;
             o.1 += s.1;
         };
-        pairs.for_each_pair(&mut acc, (0.0, 0), combine, |_, p, ai, aj| {
+        pairs.for_each_pair(acc, (0.0, 0), combine, |_, p, ai, aj| {
             if p.r < radius {
                 let w = w(p.r);
                 ai.0 += w;
@@ -330,7 +332,12 @@ mod tests {
                 let moved: Vec<Vec3> = x.iter().zip(&vel).map(|(p, v)| p + e * v).collect();
                 let mut out = vec![0.0; x.len()];
                 let mut count = vec![0; x.len()];
-                disc.density_ratio(&PairList::new(pairs_of(&moved, r)), &mut out, &mut count);
+                disc.density_ratio(
+                    &PairList::new(pairs_of(&moved, r)),
+                    &mut out,
+                    &mut count,
+                    &mut Vec::new(),
+                );
                 out
             };
             let (plus, minus) = (ratio_at(eps), ratio_at(-eps));

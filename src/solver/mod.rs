@@ -158,6 +158,8 @@ pub struct Projection<'s> {
     /// `(1/n0) Dn/Dt` (the HS and ECS sources).
     rate: Vec<f64>,
     count: Vec<u32>,
+    /// Scratch of the density sums.
+    density_scratch: Vec<(f64, u32)>,
     /// Free-surface detection, in scenes with a free surface.
     surface: Option<SurfaceDetector>,
     div: Vec<f64>,
@@ -272,6 +274,7 @@ impl<'s> Projection<'s> {
             ratio_prev: Vec::new(),
             rate: Vec::new(),
             count: Vec::new(),
+            density_scratch: Vec::new(),
             surface,
             div: Vec::new(),
             source: Vec::new(),
@@ -411,7 +414,8 @@ impl<'s> Projection<'s> {
         let t = Instant::now();
         if self.stages.density {
             self.runs.density += 1;
-            self.disc.density_ratio(&self.pairs, &mut self.ratio, &mut self.count);
+            self.disc
+                .density_ratio(&self.pairs, &mut self.ratio, &mut self.count, &mut self.density_scratch);
         } else {
             self.ratio.fill(1.0);
         }
