@@ -75,7 +75,7 @@ pub enum Radial {
     Lap,
 }
 
-/// A raw view of `out` for the colour-by-colour scatter.
+/// A raw view of one accumulator array (`out` or a spill) for the strips' tasks.
 struct Shared<T>(*mut T);
 // SAFETY: `for_each_pair_split` hands out `&mut` to elements that no other
 // task touches at the same time (one writer per element, module comment);

@@ -1,6 +1,6 @@
 //! Explicit application of pair-coefficient operators. Each function loops
-//! over the pairs once and scatters to both particles, strip colour by strip
-//! colour in parallel ([`PairList::for_each_pair`]: the same bits whatever
+//! over the pairs once and scatters to both particles, the strips of the
+//! pair list in parallel ([`PairList::for_each_pair`]: the same bits whatever
 //! the thread count); `out` is overwritten.
 
 use super::pair_coefficients::PairCoefficients;
