@@ -282,7 +282,7 @@ impl CellList {
             strip_of.extend(
                 self.cell_of
                     .iter()
-                    .map(|&c| self.strip_of_row(c as usize / per_row).expect("strips") as u32),
+                    .map(|&c| self.strip_of_row(c as usize / per_row) as u32),
             );
         }
         out.set_strips(&starts, strip_of);
@@ -290,12 +290,11 @@ impl CellList {
         Ok(())
     }
 
-    /// The strip of cell row `row` along the last axis, of `strips` strips
-    /// (`row_start(k) = k rows / strips`); `None` without strips.
-    fn strip_of_row(&self, row: usize) -> Option<usize> {
-        let axis = self.dim.d() - 1;
-        let (rows, strips) = (self.nc[axis], self.strips);
-        (strips >= 2).then(|| ((row + 1) * strips - 1) / rows)
+    /// The strip of cell row `row` along the last axis, of `strips` (≥ 2)
+    /// strips (`row_start(k) = k rows / strips`).
+    fn strip_of_row(&self, row: usize) -> usize {
+        let rows = self.nc[self.dim.d() - 1];
+        ((row + 1) * self.strips - 1) / rows
     }
 
     /// Calls `f(j, dx, r)` for every particle `j` of the last rebuild with
@@ -323,16 +322,15 @@ impl CellList {
     /// strip after the first: serially, rows in order.
     fn emit_pairs<const D: usize>(&self, out: &mut Vec<Pair>, starts: &mut Vec<usize>) {
         let rows = self.nc[D - 1];
-        match self.strip_of_row(0) {
-            Some(_) => {
-                for k in 0..self.strips {
-                    if k > 0 {
-                        starts.push(out.len());
-                    }
-                    self.emit_rows::<D>(self.strip_rows(k), out);
+        if self.strips >= 2 {
+            for k in 0..self.strips {
+                if k > 0 {
+                    starts.push(out.len());
                 }
+                self.emit_rows::<D>(self.strip_rows(k), out);
             }
-            None => self.emit_rows::<D>(0..rows, out),
+        } else {
+            self.emit_rows::<D>(0..rows, out);
         }
     }
 

@@ -57,7 +57,7 @@ impl std::fmt::Debug for Scratch {
 
 /// Where a pair of strip `k` writes one of its particles.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Target {
+enum Target {
     /// The particle is in strip `k`: `out`.
     Own,
     /// In strip `k + 1`: the first spill.
@@ -73,6 +73,22 @@ pub enum Radial {
     Grad,
     /// `l(r)`, of the Laplacian.
     Lap,
+}
+
+impl Radial {
+    /// `g(r)` or `l(r)` of `c`.
+    #[inline]
+    pub fn of<C: PairCoefficients + ?Sized>(self, c: &C, r: f64) -> f64 {
+        match self {
+            Radial::Grad => c.grad_radial(r),
+            Radial::Lap => c.lap_radial(r),
+        }
+    }
+}
+
+/// The identity and the combination of a sum, for `for_each_pair`.
+pub fn adding<T: Default + std::ops::AddAssign>() -> (T, fn(&mut T, T)) {
+    (T::default(), |o, s| *o += s)
 }
 
 /// A raw view of one accumulator array (`out` or a spill) for the strips' tasks.
@@ -176,17 +192,7 @@ impl PairList {
         }
     }
 
-    /// `g(r)` or `l(r)` of pair `q` for `c`.
-    #[inline]
-    pub fn radial<C: PairCoefficients + ?Sized>(&self, q: usize, c: &C, which: Radial) -> f64 {
-        let r = self.pairs[q].r;
-        match which {
-            Radial::Grad => c.grad_radial(r),
-            Radial::Lap => c.lap_radial(r),
-        }
-    }
-
-    /// Calls `f(q, pair, a, b)` for every pair `q`, where `a` and `b` are
+    /// Calls `f(pair, a, b)` for every pair, where `a` and `b` are
     /// the accumulators of its particles `i` and `j`: an element of `out`
     /// or of a spill (module comment), the spills starting at `identity`;
     /// then `combine(&mut out[i], spill)` for the first spill and the second.
@@ -195,7 +201,7 @@ impl PairList {
         out: &mut [T],
         identity: T,
         combine: impl Fn(&mut T, T) + Sync,
-        f: impl Fn(usize, &Pair, &mut T, &mut T) + Sync,
+        f: impl Fn(&Pair, &mut T, &mut T) + Sync,
     ) {
         if self.strip_of.is_empty() {
             self.for_each_pair_split(out, [&mut [], &mut []], f);
@@ -240,8 +246,8 @@ impl PairList {
         (identity, combine): (T, impl Fn(&mut T, T) + Sync),
         f: impl Fn(&Pair, f64, &mut T, &mut T) + Sync,
     ) {
-        self.for_each_pair(out, identity, combine, |q, p, a, b| {
-            let k = self.radial(q, c, which);
+        self.for_each_pair(out, identity, combine, |p, a, b| {
+            let k = which.of(c, p.r);
             if k != 0.0 {
                 f(p, k, a, b);
             }
@@ -254,7 +260,7 @@ impl PairList {
         &self,
         out: &mut [T],
         spills: [&mut [T]; 2],
-        f: impl Fn(usize, &Pair, &mut T, &mut T) + Sync,
+        f: impl Fn(&Pair, &mut T, &mut T) + Sync,
     ) {
         let len = out.len();
         let [next, wrap] = spills;
@@ -271,8 +277,7 @@ impl PairList {
         ];
         let run = |k: usize, range: Range<usize>| {
             let views = &views;
-            for q in range {
-                let p = &self.pairs[q];
+            for p in &self.pairs[range] {
                 let (i, j) = (p.i as usize, p.j as usize);
                 assert!(i != j && i < len && j < len, "pair ({i}, {j}) of {len} particles");
                 let (ti, tj) = (self.target(k, i), self.target(k, j));
@@ -280,15 +285,17 @@ impl PairList {
                 // task writes the same element of the same array (module comment,
                 // checked by `target`).
                 let (a, b) = unsafe { (&mut *views[ti as usize].0.add(i), &mut *views[tj as usize].0.add(j)) };
-                f(q, p, a, b);
+                f(p, a, b);
             }
         };
         if self.strip_of.is_empty() {
             run(0, 0..self.pairs.len());
             return;
         }
-        let ranges: Vec<Range<usize>> = self.strip_ranges().collect();
-        ranges.par_iter().enumerate().for_each(|(k, r)| run(k, r.clone()));
+        self.strips
+            .par_windows(2)
+            .enumerate()
+            .for_each(|(k, w)| run(k, w[0]..w[1]));
     }
 }
 
@@ -395,7 +402,7 @@ mod tests {
                         &mut out,
                         0.0,
                         |o, s| *o += s,
-                        |_, p, a, b| {
+                        |p, a, b| {
                             *a += term(p);
                             *b -= 0.5 * term(p);
                         },

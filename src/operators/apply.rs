@@ -6,7 +6,7 @@
 use super::pair_coefficients::PairCoefficients;
 use crate::geometry::Vec3;
 use crate::neighbours::Pair;
-use crate::pair_list::{par_for_each, PairList, Radial};
+use crate::pair_list::{adding, par_for_each, PairList, Radial};
 
 /// Adds `k(r_ij) s_j t_ij` to `out[i]` and `k(r_ij) s_i t_ji` to `out[j]` for every
 /// pair, where `k` is `g` or `l` and the pair term is symmetric (`t_ji = t_ij`, as
@@ -23,7 +23,7 @@ fn scatter<C, T, const SYMMETRIC: bool>(
     T: Copy + Default + Send + Sync + std::ops::AddAssign + std::ops::SubAssign + std::ops::Mul<f64, Output = T>,
 {
     par_for_each(out, |_, o| *o = T::default());
-    list.for_each_weighted_pair((c, which), out, (T::default(), |o, s| *o += s), |p, k, oi, oj| {
+    list.for_each_weighted_pair((c, which), out, adding(), |p, k, oi, oj| {
         let t = term(p) * k;
         *oi += t * c.factor(p.j as usize);
         if SYMMETRIC {
@@ -115,7 +115,7 @@ pub fn local_minimum(list: &PairList, phi: &[f64], radius: f64, phi_min: &mut [f
         phi_min,
         f64::INFINITY,
         |o, s| *o = o.min(s),
-        |_, p, mi, mj| {
+        |p, mi, mj| {
             if p.r < radius {
                 *mi = mi.min(phi[p.j as usize]);
                 *mj = mj.min(phi[p.i as usize]);
@@ -133,16 +133,11 @@ pub fn add_pmin_term<C: PairCoefficients + ?Sized>(
     phi_min: &[f64],
     out: &mut [Vec3],
 ) {
-    list.for_each_weighted_pair(
-        (c, Radial::Grad),
-        out,
-        (Vec3::zeros(), |o, s| *o += s),
-        |p, g, oi, oj| {
-            let (i, j) = (p.i as usize, p.j as usize);
-            *oi += (g * c.factor(j) * (phi[i] - phi_min[i])) * p.dx;
-            *oj -= (g * c.factor(i) * (phi[j] - phi_min[j])) * p.dx;
-        },
-    );
+    list.for_each_weighted_pair((c, Radial::Grad), out, adding(), |p, g, oi, oj| {
+        let (i, j) = (p.i as usize, p.j as usize);
+        *oi += (g * c.factor(j) * (phi[i] - phi_min[i])) * p.dx;
+        *oj -= (g * c.factor(i) * (phi[j] - phi_min[j])) * p.dx;
+    });
 }
 
 /// CMPS, Khayyer & Gotoh (2008): `⟨∇φ⟩_i = Σ_j G_ij [(φ_i − φ̂_i) + (φ_j − φ̂_j)](x_j − x_i)`,
@@ -177,17 +172,12 @@ pub fn symmetric_gradient<C: PairCoefficients + ?Sized>(
     out: &mut [Vec3],
 ) {
     par_for_each(out, |_, o| *o = Vec3::zeros());
-    list.for_each_weighted_pair(
-        (c, Radial::Grad),
-        out,
-        (Vec3::zeros(), |o, s| *o += s),
-        |p, g, oi, oj| {
-            let (i, j) = (p.i as usize, p.j as usize);
-            let s = g * (phi[i] / (rho[i] * rho[i]) + phi[j] / (rho[j] * rho[j])) * p.dx;
-            *oi += (rho[i] * mass[j]) * s;
-            *oj -= (rho[j] * mass[i]) * s;
-        },
-    );
+    list.for_each_weighted_pair((c, Radial::Grad), out, adding(), |p, g, oi, oj| {
+        let (i, j) = (p.i as usize, p.j as usize);
+        let s = g * (phi[i] / (rho[i] * rho[i]) + phi[j] / (rho[j] * rho[j])) * p.dx;
+        *oi += (rho[i] * mass[j]) * s;
+        *oj -= (rho[j] * mass[i]) * s;
+    });
 }
 
 #[cfg(test)]

@@ -11,7 +11,7 @@
 
 use super::pair_coefficients::PairCoefficients;
 use crate::geometry::{Dim, Vec3};
-use crate::pair_list::{par_for_each, PairList, Radial};
+use crate::pair_list::{adding, par_for_each, PairList, Radial};
 use nalgebra::{Matrix2, Matrix3};
 
 /// `M_i⁻¹` for every particle; the identity where `M_i` is near singular
@@ -25,16 +25,11 @@ pub fn correction_matrices<C: PairCoefficients + ?Sized>(pairs: &PairList, c: &C
 /// `M_i = Σ_j G_ij (x_j − x_i)(x_j − x_i)ᵀ` (not inverted), overwriting `out`.
 pub fn moment_matrices<C: PairCoefficients + ?Sized>(pairs: &PairList, c: &C, out: &mut [Matrix3<f64>]) {
     par_for_each(out, |_, m| *m = Matrix3::zeros());
-    pairs.for_each_weighted_pair(
-        (c, Radial::Grad),
-        out,
-        (Matrix3::zeros(), |o, s| *o += s),
-        |p, g, mi, mj| {
-            let outer = p.dx * p.dx.transpose();
-            *mi += (g * c.factor(p.j as usize)) * outer;
-            *mj += (g * c.factor(p.i as usize)) * outer;
-        },
-    );
+    pairs.for_each_weighted_pair((c, Radial::Grad), out, adding(), |p, g, mi, mj| {
+        let outer = p.dx * p.dx.transpose();
+        *mi += (g * c.factor(p.j as usize)) * outer;
+        *mj += (g * c.factor(p.i as usize)) * outer;
+    });
 }
 
 /// Replaces each `M_i` by `M_i⁻¹` (the identity where it is near singular).
@@ -120,17 +115,12 @@ pub fn corrected_divergence<C: PairCoefficients + ?Sized>(
     out: &mut [f64],
 ) {
     par_for_each(tensor, |_, m| *m = Matrix3::zeros());
-    pairs.for_each_weighted_pair(
-        (c, Radial::Grad),
-        tensor,
-        (Matrix3::zeros(), |o, s| *o += s),
-        |p, g, ti, tj| {
-            let (i, j) = (p.i as usize, p.j as usize);
-            let t = g * p.dx * (u[j] - u[i]).transpose();
-            *ti += c.factor(j) * t;
-            *tj += c.factor(i) * t;
-        },
-    );
+    pairs.for_each_weighted_pair((c, Radial::Grad), tensor, adding(), |p, g, ti, tj| {
+        let (i, j) = (p.i as usize, p.j as usize);
+        let t = g * p.dx * (u[j] - u[i]).transpose();
+        *ti += c.factor(j) * t;
+        *tj += c.factor(i) * t;
+    });
     let tensor = &*tensor;
     par_for_each(out, |i, o| *o = (corr[i] * tensor[i]).trace());
 }

@@ -230,7 +230,7 @@ impl DensitySum {
             o.0 += s.0;
             o.1 += s.1;
         };
-        pairs.for_each_pair(acc, (0.0, 0), combine, |_, p, ai, aj| {
+        pairs.for_each_pair(acc, (0.0, 0), combine, |p, ai, aj| {
             if p.r < radius {
                 let w = w(p.r);
                 ai.0 += w;

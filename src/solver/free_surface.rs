@@ -92,32 +92,27 @@ impl SurfaceDetector {
         );
         let (inv, radius) = (1.0 / self.radius, self.radius);
         let weight = self.weight.as_ref();
-        pairs.for_each_pair(
-            &mut self.acc,
-            SurfaceSums::default(),
-            SurfaceSums::add,
-            |_, p, ai, aj| {
-                if p.r >= radius {
-                    return;
-                }
-                let (i, j) = (p.i as usize, p.j as usize);
-                let q = p.r * inv;
-                let w = weight.w(q);
-                ai.sum += w;
-                aj.sum += w;
-                ai.count += 1;
-                aj.count += 1;
-                // The centroid's own weight is smooth whatever the density shape: a
-                // singular weight would make it the nearest neighbour's position.
-                let ws = (1.0 - q) * (1.0 - q);
-                ai.offset += ws * p.dx;
-                aj.offset -= ws * p.dx;
-                ai.smooth += ws;
-                aj.smooth += ws;
-                ai.fluid += u32::from(kind[j] == Kind::Fluid);
-                aj.fluid += u32::from(kind[i] == Kind::Fluid);
-            },
-        );
+        pairs.for_each_pair(&mut self.acc, SurfaceSums::default(), SurfaceSums::add, |p, ai, aj| {
+            if p.r >= radius {
+                return;
+            }
+            let (i, j) = (p.i as usize, p.j as usize);
+            let q = p.r * inv;
+            let w = weight.w(q);
+            ai.sum += w;
+            aj.sum += w;
+            ai.count += 1;
+            aj.count += 1;
+            // The centroid's own weight is smooth whatever the density shape: a
+            // singular weight would make it the nearest neighbour's position.
+            let ws = (1.0 - q) * (1.0 - q);
+            ai.offset += ws * p.dx;
+            aj.offset -= ws * p.dx;
+            ai.smooth += ws;
+            aj.smooth += ws;
+            ai.fluid += u32::from(kind[j] == Kind::Fluid);
+            aj.fluid += u32::from(kind[i] == Kind::Fluid);
+        });
         let min_count = self.neighbour_ratio * self.count0 as f64;
         let acc = &self.acc;
         let (marked, kept_inside) = out

@@ -13,7 +13,7 @@
 
 use super::mirror::MirrorEntry;
 use crate::operators::PairCoefficients;
-use crate::pair_list::{as_atomic_f64, as_atomic_i32, PairList, Radial, MIN_PARTICLES_PER_TASK};
+use crate::pair_list::{as_atomic_f64, as_atomic_i32, PairList, MIN_PARTICLES_PER_TASK};
 use crate::petsc::{Ksp, KspConfig, Matrix, NullSpace, Session, SolveStats};
 use anyhow::{Context, Result};
 use rayon::prelude::*;
@@ -195,7 +195,7 @@ impl<'s> PressureSolver<'s> {
             .par_iter()
             .with_min_len(8192)
             .any(|p| (row_of[p.i as usize] >= 0) != (row_of[p.j as usize] >= 0));
-        pairs.for_each_pair_split(mine, [next, wrap], |_, p, si: &mut RowSums, sj| {
+        pairs.for_each_pair_split(mine, [next, wrap], |p, si: &mut RowSums, sj| {
             let (ri, rj) = (row_of[p.i as usize], row_of[p.j as usize]);
             if ri >= 0 && rj >= 0 {
                 si.count += 1;
@@ -243,13 +243,13 @@ impl<'s> PressureSolver<'s> {
                 vals[*at as usize].store(v.to_bits(), Ordering::Relaxed);
                 *at += 1;
             };
-            pairs.for_each_pair_split(mine, [next, wrap], |q, p, si, sj| {
+            pairs.for_each_pair_split(mine, [next, wrap], |p, si, sj| {
                 let (i, j) = (p.i as usize, p.j as usize);
                 let (ri, rj) = (row_of[i], row_of[j]);
                 if ri < 0 && rj < 0 {
                     return;
                 }
-                let l = pairs.radial(q, ops, Radial::Lap);
+                let l = ops.lap_radial(p.r);
                 if l == 0.0 {
                     return;
                 }
