@@ -46,7 +46,8 @@ pub struct Domain {
     pub lo: Vec3,
     pub hi: Vec3,
     pub periodic: [bool; 3],
-    /// Open above (`y > hi.y`, the side gravity points away from): an open
+    /// Open above (beyond `hi` along the last axis, y in 2D and z in 3D, the
+    /// side gravity points away from): an open
     /// tank's spray may fly over the box and fall back. The cell list bins such a
     /// particle into the top row, which keeps every pair (clamping never
     /// separates neighbours), so nothing but [`Domain::contains`] changes.
@@ -96,10 +97,11 @@ impl Domain {
         }
     }
     /// True when `x` lies inside the box (periodic directions always are; an
-    /// open box has no upper bound along y).
+    /// open box has no upper bound along the last axis).
     pub fn contains(&self, x: &Vec3) -> bool {
+        let up = self.dim.d() - 1;
         (0..self.dim.d())
-            .all(|k| self.periodic[k] || (x[k] >= self.lo[k] && (x[k] <= self.hi[k] || (k == 1 && self.open_above))))
+            .all(|k| self.periodic[k] || (x[k] >= self.lo[k] && (x[k] <= self.hi[k] || (k == up && self.open_above))))
     }
 }
 

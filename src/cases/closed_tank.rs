@@ -34,7 +34,7 @@ impl CaseMetrics for Metrics {
         }
     }
     fn summary(&self, _t: f64, s: &Particles) -> serde_json::Value {
-        let fit = pressure_line(s, |_| true);
+        let fit = pressure_line(s, 1, |_| true);
         let scale = self.rho_g * self.height;
         // Drift: the largest change of the mean pressure from its first sample,
         // over the whole run (a drift that comes back is still a drift).
@@ -55,7 +55,7 @@ impl CaseMetrics for Metrics {
     fn row(&self, _t: f64, s: &Particles) -> Vec<f64> {
         vec![
             Self::mean_pressure(s),
-            pressure_line(s, |_| true).map_or(f64::NAN, |f| f.1),
+            pressure_line(s, 1, |_| true).map_or(f64::NAN, |f| f.1),
         ]
     }
 }

@@ -1,4 +1,4 @@
-//! Tank at rest against `p = ρ g (H − y)` (`reference::hydrostatic`): the
+//! Tank at rest against `p = ρ g (H − y)` (`z` in 3D) (`reference::hydrostatic`): the
 //! bottom pressure from a line fitted through the pressures of the central
 //! half of the tank, averaged over the second half of the run, and the pressure noise (temporal standard deviation of
 //! the bottom pressure over the second half of the run).
@@ -9,25 +9,31 @@ use crate::reference::hydrostatic::Hydrostatic;
 
 pub struct Metrics {
     exact: Hydrostatic,
-    width: f64,
+    /// The tank's inside along x and (3D) y.
+    width: [f64; 2],
+    /// The vertical axis: y in 2D, z in 3D.
+    up: usize,
     l0: f64,
     /// (t, fitted bottom pressure).
     bottom: Vec<(f64, f64)>,
 }
 
 impl Metrics {
-    pub fn new(rho: f64, g: f64, depth: f64, width: f64, l0: f64) -> Metrics {
+    pub fn new(rho: f64, g: f64, depth: f64, width: [f64; 2], d: usize, l0: f64) -> Metrics {
         Metrics {
             exact: Hydrostatic { rho, g, depth },
             width,
+            up: d - 1,
             l0,
             bottom: Vec::new(),
         }
     }
-    /// Fitted (bottom pressure, gradient) over the central half, away from the surface.
+    /// Fitted (bottom pressure, gradient) over the central half of each
+    /// horizontal axis, away from the surface.
     fn fit(&self, s: &Particles) -> Option<(f64, f64)> {
-        let (w, h, l0) = (self.width, self.exact.depth, self.l0);
-        pressure_line(s, |i| (s.x[i].x - 0.5 * w).abs() < 0.25 * w && s.x[i].y < h - 3.0 * l0)
+        let (w, h, l0, up) = (self.width, self.exact.depth, self.l0, self.up);
+        let central = |i: usize| (0..up).all(|k| (s.x[i][k] - 0.5 * w[k]).abs() < 0.25 * w[k]);
+        pressure_line(s, up, |i| central(i) && s.x[i][up] < h - 3.0 * l0)
     }
 }
 
@@ -52,7 +58,10 @@ impl CaseMetrics for Metrics {
         let p_mean = (!late.is_empty()).then(|| late.iter().sum::<f64>() / late.len() as f64);
         let noise = self.exact.pressure_noise_in_window(&self.bottom, 0.5 * t, t);
         let leaked = (0..s.len())
-            .filter(|&i| s.kind[i] == Kind::Fluid && (s.x[i].x < 0.0 || s.x[i].x > self.width || s.x[i].y < 0.0))
+            .filter(|&i| {
+                s.kind[i] == Kind::Fluid
+                    && ((0..self.up).any(|k| s.x[i][k] < 0.0 || s.x[i][k] > self.width[k]) || s.x[i][self.up] < 0.0)
+            })
             .count();
         serde_json::json!({
             "mean_bottom_pressure_error": p_mean.map(|p| self.exact.bottom_pressure_error(p)),

@@ -5,6 +5,7 @@ mod closed_tank;
 pub mod dam_break;
 mod hydrostatic;
 mod poiseuille;
+pub mod shapes;
 mod taylor_green;
 
 use crate::particles::{Kind, Particles};
@@ -35,13 +36,20 @@ pub trait CaseMetrics {
 pub fn metrics_for(scene: &Scene, setup: &Setup) -> anyhow::Result<Box<dyn CaseMetrics>> {
     let (rho, g, nu, l0) = (
         scene.fluid.density,
-        scene.fluid.gravity,
+        scene.fluid.gravity.magnitude(),
         scene.fluid.viscosity,
         scene.spacing,
     );
     Ok(match &scene.case {
         Case::TaylorGreen(c) => Box::new(taylor_green::Metrics::new(c.velocity, nu, rho)),
-        Case::Hydrostatic(c) => Box::new(hydrostatic::Metrics::new(rho, g, c.depth, c.width, l0)),
+        Case::Hydrostatic(c) => Box::new(hydrostatic::Metrics::new(
+            rho,
+            g,
+            c.depth,
+            [c.width, c.breadth.unwrap_or(c.width)],
+            c.dimension,
+            l0,
+        )),
         Case::DamBreak(c) => Box::new(
             dam_break::Metrics::new(g, c.column_width, c.tank_width, l0, &setup.domain)?.with_probes(
                 &c.pressure_probes,
@@ -51,16 +59,17 @@ pub fn metrics_for(scene: &Scene, setup: &Setup) -> anyhow::Result<Box<dyn CaseM
         ),
         Case::Poiseuille(c) => Box::new(poiseuille::Metrics::new(c.body_force, nu, c.width, l0)),
         Case::ClosedTank(c) => Box::new(closed_tank::Metrics::new(rho, g, c.height)),
+        Case::Shapes(c) => Box::new(shapes::Metrics::new(c.dimension, rho, l0)),
     })
 }
 
-/// Least-squares line `p = a + b y` through the fluid particles' pressures
-/// that pass `keep`: (a, b).
-pub(crate) fn pressure_line(s: &Particles, keep: impl Fn(usize) -> bool) -> Option<(f64, f64)> {
+/// Least-squares line `p = a + b y` (`y` the coordinate along `axis`)
+/// through the fluid particles' pressures that pass `keep`: (a, b).
+pub(crate) fn pressure_line(s: &Particles, axis: usize, keep: impl Fn(usize) -> bool) -> Option<(f64, f64)> {
     let (mut n, mut sy, mut sp, mut syy, mut syp) = (0.0, 0.0, 0.0, 0.0, 0.0);
     for i in 0..s.len() {
         if s.kind[i] == Kind::Fluid && keep(i) {
-            let (y, p) = (s.x[i].y, s.p[i]);
+            let (y, p) = (s.x[i][axis], s.p[i]);
             n += 1.0;
             sy += y;
             sp += p;

@@ -102,7 +102,12 @@ pub fn run(args: &CompareArgs, petsc: &[String]) -> Result<()> {
         sets.retain(|s| args.only.contains(&s.name));
     }
     let scene = Scene::load(&args.scene)?;
-    let metric = study::error_metrics(&scene.case)[0];
+    let Some(&metric) = study::error_metrics(&scene.case).first() else {
+        bail!(
+            "{}: this scene has no reference, so there is no error to compare solvers on",
+            args.scene.display()
+        );
+    };
     let stem = args
         .scene
         .file_stem()

@@ -270,7 +270,8 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
     // How big the run is, from the scene alone: refused before anything is
     // allocated when it cannot fit (a mistyped spacing is billions of particles).
     let (fluid, all) = scene::particle_count(&scene);
-    let estimate = all.saturating_mul(BYTES_PER_PARTICLE).saturating_add(BASE_BYTES);
+    let per_particle = bytes_per_particle(scene.dim());
+    let estimate = all.saturating_mul(per_particle).saturating_add(BASE_BYTES);
     let available = available_memory_bytes();
     if root && !args.quiet {
         eprintln!(
@@ -285,7 +286,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
              and this machine has {} MB available: give a larger spacing, or --allow-large to run anyway",
             scene.spacing,
             estimate / 1_000_000,
-            BYTES_PER_PARTICLE,
+            per_particle,
             a / 1_000_000
         );
     }
@@ -609,29 +610,33 @@ struct SnapshotView {
     bounds: (f64, f64, f64, f64),
     l0: f64,
     scale: f64,
+    /// The vertical axis (y in 2D, z in 3D: a 3D scene is seen from the side, along y).
+    up: usize,
 }
 
 impl SnapshotView {
     fn of(state: &Particles, scene: &Scene) -> SnapshotView {
         let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
         let (mut f0, mut f1) = (f64::INFINITY, f64::NEG_INFINITY);
+        let up = scene.dim().d() - 1;
         for (x, k) in state.x.iter().zip(&state.kind) {
             x0 = x0.min(x.x);
             x1 = x1.max(x.x);
-            y0 = y0.min(x.y);
-            y1 = y1.max(x.y);
+            y0 = y0.min(x[up]);
+            y1 = y1.max(x[up]);
             if *k == Kind::Fluid {
-                f0 = f0.min(x.y);
-                f1 = f1.max(x.y);
+                f0 = f0.min(x[up]);
+                f1 = f1.max(x[up]);
             }
         }
         let l0 = scene.spacing;
-        let scale = scene.fluid.density * scene.fluid.gravity * (f1 - f0 + l0);
+        let scale = scene.fluid.density * scene.fluid.gravity.magnitude() * (f1 - f0 + l0);
         let pad = l0;
         SnapshotView {
             bounds: (x0 - pad, x1 + pad, y0 - pad, y1 + pad),
             l0,
             scale: if scale > 0.0 { scale } else { 1.0 },
+            up,
         }
     }
 }
@@ -642,15 +647,15 @@ fn snapshot(path: &Path, state: &Particles, view: &SnapshotView, (label, t): (&s
     let (x0, x1, y0, y1) = view.bounds;
     let top = (0..state.len())
         .filter(|&i| state.kind[i] == Kind::Fluid)
-        .map(|i| state.x[i].y + view.l0)
+        .map(|i| state.x[i][view.up] + view.l0)
         .fold(y1, f64::max)
         .min(y1 + (y1 - y0));
     let bounds = (x0, x1, y0, top);
     let dots: Vec<crate::plot::Dot> = (0..state.len())
-        .filter(|&i| state.x[i].y <= top)
+        .filter(|&i| state.x[i][view.up] <= top)
         .map(|i| crate::plot::Dot {
             x: state.x[i].x,
-            y: state.x[i].y,
+            y: state.x[i][view.up],
             value: (state.kind[i] == Kind::Fluid).then_some(state.p[i]),
         })
         .collect();
@@ -659,8 +664,15 @@ fn snapshot(path: &Path, state: &Particles, view: &SnapshotView, (label, t): (&s
 }
 
 /// Peak memory per particle, rounded up from the 3,689 bytes measured at 10⁶
-/// particles (README, "Stiff and extreme cases"), and the process's own.
-const BYTES_PER_PARTICLE: u64 = 4_000;
+/// particles in 2D (README, "Stiff and extreme cases"); in 3D from the
+/// 6.5 kB measured on the 3D hydrostatic tank at 61k particles (README,
+/// "Scenes of shapes, and 3D"); and the process's own.
+fn bytes_per_particle(dim: crate::geometry::Dim) -> u64 {
+    match dim {
+        crate::geometry::Dim::Two => 4_000,
+        crate::geometry::Dim::Three => 8_000,
+    }
+}
 const BASE_BYTES: u64 = 60_000_000;
 
 /// `MemAvailable` of /proc/meminfo, in bytes; `None` where it is missing.

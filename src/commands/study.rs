@@ -140,6 +140,9 @@ pub fn run(args: &StudyArgs, petsc: &[String]) -> Result<()> {
     }
     let (length, what) = study::reference_length(&scene.case);
     let metrics = study::error_metrics(&scene.case);
+    if metrics.is_empty() {
+        bail!("{name}: this scene has no reference, so a study has no error to converge");
+    }
     let lines = lines(args);
     let stem = args
         .scene

@@ -70,13 +70,211 @@ pub enum Case {
     Poiseuille(Poiseuille),
     /// A box filled with water, walls all round, no free surface.
     ClosedTank(ClosedTank),
+    /// Any geometry: fluid and walls built from shapes, in 2D or 3D (no
+    /// reference; the summary reports the fluid's integrals).
+    Shapes(Box<Shapes>),
+}
+
+/// A scene made of shapes: fluid regions and walls filled on the lattice of
+/// `spacing` (`scene::shapes`). Everything is in metres; a point or vector
+/// has `dimension` components.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Shapes {
+    /// 2 or 3.
+    #[serde(default = "two")]
+    pub dimension: usize,
+    /// Layers of wall particles (1 carrying pressure, the rest dummies);
+    /// default: enough for the operators' reach, `⌈r_e / l0⌉`.
+    #[serde(default)]
+    pub wall_layers: Option<usize>,
+    /// A box tank: wall layers outside `[lo, hi]`, except on its `open` faces.
+    #[serde(default)]
+    pub container: Option<Container>,
+    /// The fluid: the union of these shapes, in order (a `subtract = true`
+    /// shape removes what the shapes before it filled).
+    pub fluid: Vec<Shape>,
+    /// Solid walls (obstacles): shapes combined the same way, filled with wall
+    /// particles `wall_layers` deep below their surface.
+    #[serde(default)]
+    pub solid: Vec<Shape>,
+    /// The computational box; needed when an axis is periodic. Default: the
+    /// container with its walls, or the fluid's box widened by its own size,
+    /// open above when there is gravity.
+    #[serde(default)]
+    pub domain: Option<DomainBox>,
+    /// The fluid's velocity at t = 0.
+    #[serde(default)]
+    pub velocity: InitialVelocity,
+    /// The fluid's pressure at t = 0.
+    #[serde(default)]
+    pub initial_pressure: InitialPressure,
+}
+
+/// A box tank's inside and the faces without a wall.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Container {
+    pub lo: Vec<f64>,
+    pub hi: Vec<f64>,
+    /// Faces left open: `"+y"` is the top of a 2D tank, `"+z"` of a 3D one.
+    #[serde(default)]
+    pub open: Vec<Face>,
+}
+
+/// A face of a box: the axis and the side.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+pub enum Face {
+    #[serde(rename = "-x")]
+    XLo,
+    #[serde(rename = "+x")]
+    XHi,
+    #[serde(rename = "-y")]
+    YLo,
+    #[serde(rename = "+y")]
+    YHi,
+    #[serde(rename = "-z")]
+    ZLo,
+    #[serde(rename = "+z")]
+    ZHi,
+}
+
+impl Face {
+    /// (axis, +1 for the upper face, −1 for the lower).
+    pub fn axis_side(self) -> (usize, f64) {
+        match self {
+            Face::XLo => (0, -1.0),
+            Face::XHi => (0, 1.0),
+            Face::YLo => (1, -1.0),
+            Face::YHi => (1, 1.0),
+            Face::ZLo => (2, -1.0),
+            Face::ZHi => (2, 1.0),
+        }
+    }
+}
+
+/// The computational box and its periodic axes.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct DomainBox {
+    pub lo: Vec<f64>,
+    pub hi: Vec<f64>,
+    /// Axes along which the box wraps round (a whole number of spacings long).
+    #[serde(default)]
+    pub periodic: Vec<Axis>,
+}
+
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum Axis {
+    X,
+    Y,
+    Z,
+}
+
+impl Axis {
+    pub fn index(self) -> usize {
+        match self {
+            Axis::X => 0,
+            Axis::Y => 1,
+            Axis::Z => 2,
+        }
+    }
+}
+
+/// One shape of a fluid or solid region. `subtract = true` removes it from
+/// what the shapes before it filled, instead of adding it.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(tag = "shape", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Shape {
+    /// `[lo, hi]`, axis-aligned.
+    Box {
+        lo: Vec<f64>,
+        hi: Vec<f64>,
+        #[serde(default)]
+        subtract: bool,
+    },
+    /// A disc in 2D, a ball in 3D.
+    #[serde(alias = "circle")]
+    Sphere {
+        centre: Vec<f64>,
+        radius: f64,
+        #[serde(default)]
+        subtract: bool,
+    },
+    /// Semi-axes along x, y (and z).
+    #[serde(alias = "ellipse")]
+    Ellipsoid {
+        centre: Vec<f64>,
+        semi_axes: Vec<f64>,
+        #[serde(default)]
+        subtract: bool,
+    },
+    /// 3D: a circular cylinder about `axis` through `centre`, `length` long
+    /// (centred on `centre`).
+    Cylinder {
+        centre: Vec<f64>,
+        axis: Axis,
+        radius: f64,
+        length: f64,
+        #[serde(default)]
+        subtract: bool,
+    },
+    /// 2D: a simple polygon, its vertices in order (either orientation).
+    Polygon {
+        vertices: Vec<[f64; 2]>,
+        #[serde(default)]
+        subtract: bool,
+    },
+}
+
+/// The fluid's velocity at t = 0.
+#[derive(Clone, Debug, Default, Deserialize, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum InitialVelocity {
+    #[default]
+    Zero,
+    Uniform {
+        value: Vec<f64>,
+    },
+    /// `u = u0 + G (x − x0)`: `gradient` is `G` by rows (`G[i][j] = ∂u_i/∂x_j`);
+    /// a rigid rotation at rate ω is `[[0, −ω], [ω, 0]]`, a pure strain is symmetric.
+    Affine {
+        #[serde(default)]
+        u0: Option<Vec<f64>>,
+        gradient: Vec<Vec<f64>>,
+        #[serde(default)]
+        x0: Option<Vec<f64>>,
+    },
+    /// 2D: `u = −U cos(2πx/L) sin(2πy/L)`, `v = U sin(2πx/L) cos(2πy/L)`.
+    TaylorGreen {
+        amplitude: f64,
+        wavelength: f64,
+    },
+}
+
+/// The fluid's pressure at t = 0.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum InitialPressure {
+    #[default]
+    Zero,
+    /// `ρ |g| (h_top − h)`, `h` the height against gravity, `h_top` half a
+    /// spacing above the highest fluid particle.
+    Hydrostatic,
 }
 
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Hydrostatic {
-    /// Tank width [m].
+    /// 2 or 3: the depth is along y in 2D, along z in 3D.
+    #[serde(default = "two")]
+    pub dimension: usize,
+    /// Tank width [m] (along x).
     pub width: f64,
+    /// 3D: the tank's breadth along y [m] (default: the width).
+    #[serde(default)]
+    pub breadth: Option<f64>,
     /// Water depth `H` [m].
     pub depth: f64,
     /// Wall layers (1 wall + the rest dummy).
@@ -144,13 +342,54 @@ pub struct Fluid {
     /// Speed of sound `c` [m/s] (the Kondo & Koshizuka source's compressibility `1/(ρ c²)`).
     #[serde(default = "sound_speed")]
     pub sound_speed: f64,
-    /// Gravity [m/s²], pointing down (−y); 0 for none.
+    /// Gravity [m/s²]: a number points down the last axis (−y in 2D, −z in
+    /// 3D), 0 for none; or a vector of the scene's dimension.
     #[serde(default)]
-    pub gravity: f64,
+    pub gravity: Gravity,
     /// Viscous term by backward Euler, `(I − Δt ν L) u* = u^n`, in a second
     /// PETSc solve (options prefix `viscous_`): no stability limit.
     #[serde(default)]
     pub implicit_viscosity: bool,
+}
+
+/// Gravity: its magnitude down the last axis, or a vector.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(
+    untagged,
+    expecting = "a number (m/s², pointing down the last axis) or a vector [gx, gy] / [gx, gy, gz]"
+)]
+pub enum Gravity {
+    Down(f64),
+    Vector(Vec<f64>),
+}
+
+impl Default for Gravity {
+    fn default() -> Self {
+        Gravity::Down(0.0)
+    }
+}
+
+impl Gravity {
+    /// The vector in `d` dimensions (components beyond `d` are zero).
+    pub fn vector(&self, d: usize) -> crate::geometry::Vec3 {
+        let mut g = crate::geometry::Vec3::zeros();
+        match self {
+            Gravity::Down(m) => g[d - 1] = -m,
+            Gravity::Vector(v) => {
+                for (k, c) in v.iter().enumerate().take(d) {
+                    g[k] = *c;
+                }
+            }
+        }
+        g
+    }
+    /// `|g|`.
+    pub fn magnitude(&self) -> f64 {
+        match self {
+            Gravity::Down(m) => m.abs(),
+            Gravity::Vector(v) => v.iter().map(|c| c * c).sum::<f64>().sqrt(),
+        }
+    }
 }
 
 /// How the operators are built (paper §3–5).
@@ -516,6 +755,9 @@ impl Default for FreeSurface {
     }
 }
 
+fn two() -> usize {
+    2
+}
 fn default_layers() -> usize {
     3
 }

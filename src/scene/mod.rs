@@ -3,10 +3,12 @@
 
 mod build;
 pub mod config;
+pub mod shapes;
 
-pub use build::{build, particle_count, Setup};
+pub use build::{build, geometry, particle_count, Setup};
 pub use config::*;
 
+use shapes::Geometry;
 use std::fmt;
 use std::path::Path;
 
@@ -58,7 +60,21 @@ impl Scene {
 
     /// Whether the case has a free surface (and so free-surface detection).
     pub fn has_free_surface(&self) -> bool {
-        matches!(self.case, Case::Hydrostatic(_) | Case::DamBreak(_))
+        match &self.case {
+            Case::Hydrostatic(_) | Case::DamBreak(_) => true,
+            // A scene of shapes detects a free surface when it asks for it.
+            Case::Shapes(_) => self.free_surface.is_some(),
+            _ => false,
+        }
+    }
+
+    /// The spatial dimension.
+    pub fn dim(&self) -> crate::geometry::Dim {
+        match &self.case {
+            Case::Shapes(c) => crate::geometry::Dim::new(c.dimension).unwrap_or(crate::geometry::Dim::Two),
+            Case::Hydrostatic(c) => crate::geometry::Dim::new(c.dimension).unwrap_or(crate::geometry::Dim::Two),
+            _ => crate::geometry::Dim::Two,
+        }
     }
 
     /// The consistency correction of gradient and divergence.
@@ -103,7 +119,27 @@ impl Scene {
         positive("spacing", self.spacing)?;
         positive("fluid.density", self.fluid.density)?;
         within("fluid.viscosity", self.fluid.viscosity, 0.0, 1e3, false)?;
-        within("fluid.gravity", self.fluid.gravity, 0.0, 1e3, false)?;
+        let dimension = match &self.case {
+            Case::Shapes(c) => Some(c.dimension),
+            Case::Hydrostatic(c) => Some(c.dimension),
+            _ => None,
+        };
+        if let Some(d) = dimension.filter(|d| *d != 2 && *d != 3) {
+            return Err(err("case.dimension", format!("= {d}: must be 2 or 3")));
+        }
+        match &self.fluid.gravity {
+            config::Gravity::Down(g) => within("fluid.gravity", *g, 0.0, 1e3, false)?,
+            config::Gravity::Vector(v) => {
+                let d = self.dim().d();
+                if v.len() != d || v.iter().any(|c| !c.is_finite()) {
+                    return Err(err(
+                        "fluid.gravity",
+                        format!("= {v:?}: a gravity vector needs {d} finite components (the scene's dimension)"),
+                    ));
+                }
+                within("fluid.gravity (|g|)", self.fluid.gravity.magnitude(), 0.0, 1e3, false)?;
+            }
+        }
         positive("fluid.sound_speed", self.fluid.sound_speed)?;
         match &self.method {
             Method::Mps(m) | Method::IsphTwin(m) => {
@@ -119,8 +155,7 @@ impl Scene {
                         ));
                     }
                 }
-                crate::kernels::mps_weights(&m.weight, crate::geometry::Dim::Two)
-                    .map_err(|e| err("method.weight", e.to_string()))?;
+                crate::kernels::mps_weights(&m.weight, self.dim()).map_err(|e| err("method.weight", e.to_string()))?;
             }
             Method::Isph(m) => {
                 if !(m.h.is_finite() && m.h > 1.0 && m.h <= 8.0) {
@@ -129,7 +164,7 @@ impl Scene {
                         format!("= {}: h is in units of l0 and must lie in (1, 8]", m.h),
                     ));
                 }
-                crate::kernels::sph::kernel_by_name(&m.kernel, crate::geometry::Dim::Two)
+                crate::kernels::sph::kernel_by_name(&m.kernel, self.dim())
                     .map_err(|e| err("method.kernel", e.to_string()))?;
             }
         }
@@ -235,6 +270,15 @@ impl Scene {
             Case::Hydrostatic(c) => {
                 at_least("case.width", c.width, 4.0)?;
                 at_least("case.depth", c.depth, 4.0)?;
+                if let Some(b) = c.breadth {
+                    if c.dimension != 3 {
+                        return Err(err(
+                            "case.breadth",
+                            "the breadth along y is a 3D tank's (case.dimension = 3)".into(),
+                        ));
+                    }
+                    at_least("case.breadth", b, 4.0)?;
+                }
                 layers("case.wall_layers", c.wall_layers)?;
             }
             Case::DamBreak(c) => {
@@ -312,6 +356,214 @@ impl Scene {
                 at_least("case.height", c.height, 4.0)?;
                 layers("case.wall_layers", c.wall_layers)?;
             }
+            Case::Shapes(c) => {
+                self.validate_shapes(file, c)?;
+                if let (Some(n), true) = (c.wall_layers, c.container.is_some() || !c.solid.is_empty()) {
+                    layers("case.wall_layers", n)?;
+                }
+            }
+        }
+        if let Case::Shapes(_) = &self.case {
+            // Each lattice site is visited: a mistyped spacing (billions of
+            // sites) is left to the run's memory estimate, which refuses it.
+            let geo = geometry(self);
+            if geo.sites_bound() <= 2e8 {
+                geo.check().map_err(|(key, message)| err(&key, message))?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The shapes, boxes and fields of a scene of shapes: sizes, dimensions
+    /// and what each is allowed in 2D and 3D.
+    fn validate_shapes(&self, file: &str, c: &Shapes) -> Result<(), SceneError> {
+        let err = |key: String, message: String| SceneError {
+            file: file.into(),
+            key,
+            message,
+        };
+        let d = c.dimension;
+        let vector = |key: String, v: &[f64]| {
+            if v.len() == d && v.iter().all(|x| x.is_finite()) {
+                Ok(())
+            } else {
+                Err(err(
+                    key,
+                    format!("= {v:?}: needs {d} finite components (case.dimension = {d})"),
+                ))
+            }
+        };
+        let positive = |key: String, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(err(key, format!("= {v}: must be a positive length")))
+            }
+        };
+        let ordered = |key: &str, lo: &[f64], hi: &[f64]| {
+            vector(format!("{key}.lo"), lo)?;
+            vector(format!("{key}.hi"), hi)?;
+            match (0..d).find(|&k| hi[k] <= lo[k]) {
+                Some(k) => Err(err(
+                    format!("{key}.hi"),
+                    format!("= {hi:?}: must exceed lo = {lo:?} along every axis (axis {k} does not: a negative or zero size)"),
+                )),
+                None => Ok(()),
+            }
+        };
+        if c.fluid.is_empty() {
+            return Err(err(
+                "case.fluid".into(),
+                "no fluid: give at least one [[case.fluid]] shape".into(),
+            ));
+        }
+        for (group, shapes) in [("case.fluid", &c.fluid), ("case.solid", &c.solid)] {
+            if shapes.first().is_some_and(|s| s.subtracts()) {
+                return Err(err(
+                    format!("{group}[0].subtract"),
+                    "the first shape cannot subtract (nothing is filled before it)".into(),
+                ));
+            }
+            for (i, s) in shapes.iter().enumerate() {
+                let key = format!("{group}[{i}]");
+                match s {
+                    Shape::Box { lo, hi, .. } => ordered(&key, lo, hi)?,
+                    Shape::Sphere { centre, radius, .. } => {
+                        vector(format!("{key}.centre"), centre)?;
+                        positive(format!("{key}.radius"), *radius)?;
+                    }
+                    Shape::Ellipsoid { centre, semi_axes, .. } => {
+                        vector(format!("{key}.centre"), centre)?;
+                        vector(format!("{key}.semi_axes"), semi_axes)?;
+                        for a in semi_axes {
+                            positive(format!("{key}.semi_axes"), *a)?;
+                        }
+                    }
+                    Shape::Cylinder {
+                        centre,
+                        axis,
+                        radius,
+                        length,
+                        ..
+                    } => {
+                        if d != 3 {
+                            return Err(err(
+                                format!("{key}.shape"),
+                                "a cylinder is a 3D shape: in 2D give a box (a cylinder seen side on) or a circle (end on)".into(),
+                            ));
+                        }
+                        vector(format!("{key}.centre"), centre)?;
+                        positive(format!("{key}.radius"), *radius)?;
+                        positive(format!("{key}.length"), *length)?;
+                        let _ = axis;
+                    }
+                    Shape::Polygon { vertices, .. } => {
+                        if d != 2 {
+                            return Err(err(format!("{key}.shape"), "a polygon is a 2D shape".into()));
+                        }
+                        if vertices.len() < 3 || vertices.iter().flatten().any(|x| !x.is_finite()) {
+                            return Err(err(
+                                format!("{key}.vertices"),
+                                format!("{} vertices: a polygon needs at least 3, all finite", vertices.len()),
+                            ));
+                        }
+                        let n = vertices.len();
+                        let area: f64 = (0..n)
+                            .map(|i| {
+                                let ([a, b], [c, e]) = (vertices[i], vertices[(i + 1) % n]);
+                                a * e - c * b
+                            })
+                            .sum::<f64>()
+                            * 0.5;
+                        if area.abs() < self.spacing * self.spacing {
+                            return Err(err(
+                                format!("{key}.vertices"),
+                                format!("encloses {area:.3e} m²: less than one particle's area"),
+                            ));
+                        }
+                    }
+                }
+            }
+        }
+        if let Some(k) = &c.container {
+            ordered("case.container", &k.lo, &k.hi)?;
+            for f in &k.open {
+                if f.axis_side().0 >= d {
+                    return Err(err(
+                        "case.container.open".into(),
+                        format!("{f:?}: a face along z in a 2D scene"),
+                    ));
+                }
+            }
+        }
+        if let Some(b) = &c.domain {
+            ordered("case.domain", &b.lo, &b.hi)?;
+            for a in &b.periodic {
+                let k = a.index();
+                if k >= d {
+                    return Err(err(
+                        "case.domain.periodic".into(),
+                        format!("{a:?}: not an axis of a {d}D scene"),
+                    ));
+                }
+                let n = (b.hi[k] - b.lo[k]) / self.spacing;
+                if (n - n.round()).abs() > 1e-6 {
+                    return Err(err(
+                        "case.domain.periodic".into(),
+                        format!("the box is {n:.4} spacings long along {a:?}: a periodic axis needs a whole number"),
+                    ));
+                }
+                if let Some(k2) = &c.container {
+                    let walled = Geometry::container_of(k2, d).2;
+                    if walled[2 * k] || walled[2 * k + 1] {
+                        return Err(err(
+                            "case.container.open".into(),
+                            format!("the domain is periodic along {a:?}: open the container's faces along it"),
+                        ));
+                    }
+                }
+            }
+        }
+        match &c.velocity {
+            InitialVelocity::Zero => {}
+            InitialVelocity::Uniform { value } => vector("case.velocity.value".into(), value)?,
+            InitialVelocity::Affine { u0, gradient, x0 } => {
+                if let Some(u) = u0 {
+                    vector("case.velocity.u0".into(), u)?;
+                }
+                if let Some(x) = x0 {
+                    vector("case.velocity.x0".into(), x)?;
+                }
+                if gradient.len() != d
+                    || gradient
+                        .iter()
+                        .any(|r| r.len() != d || r.iter().any(|g| !g.is_finite()))
+                {
+                    return Err(err(
+                        "case.velocity.gradient".into(),
+                        format!("must be {d} rows of {d} finite numbers (G[i][j] = ∂u_i/∂x_j)"),
+                    ));
+                }
+            }
+            InitialVelocity::TaylorGreen { amplitude, wavelength } => {
+                if d != 2 {
+                    return Err(err("case.velocity.kind".into(), "taylor_green is a 2D field".into()));
+                }
+                if !amplitude.is_finite() {
+                    return Err(err(
+                        "case.velocity.amplitude".into(),
+                        format!("= {amplitude}: must be finite"),
+                    ));
+                }
+                positive("case.velocity.wavelength".into(), *wavelength)?;
+            }
+        }
+        if !c.solid.is_empty() && self.pressure.walls == WallModel::Mirror {
+            return Err(err(
+                "pressure.walls".into(),
+                "= \"mirror\": mirror walls are the container's planes; solid walls (case.solid) need `walls = \"rows\"`"
+                    .into(),
+            ));
         }
         Ok(())
     }

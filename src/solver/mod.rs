@@ -196,8 +196,9 @@ impl<'s> Projection<'s> {
             )
         });
         // Gravity in the pressure (Π = P − ρ g·x) needs a potential: not along a periodic axis.
-        let gravity_in_pressure = if scene.pressure.gravity == GravityForm::Pressure && !setup.domain.periodic[1] {
-            Vec3::new(0.0, -scene.fluid.gravity, 0.0)
+        let along_periodic = (0..3).any(|k| setup.domain.periodic[k] && setup.gravity[k] != 0.0);
+        let gravity_in_pressure = if scene.pressure.gravity == GravityForm::Pressure && !along_periodic {
+            setup.gravity
         } else {
             Vec3::zeros()
         };

@@ -12,11 +12,15 @@ pub fn reference_length(case: &Case) -> (f64, &'static str) {
         Case::Hydrostatic(c) => (c.depth, "water depth H"),
         Case::Poiseuille(c) => (c.width, "channel width"),
         Case::ClosedTank(c) => (c.height, "tank height"),
+        Case::Shapes(c) => {
+            let (lo, hi) = crate::scene::shapes::region_bounds(&c.fluid, c.dimension).unwrap_or_default();
+            ((hi - lo).max(), "the fluid's largest extent")
+        }
     }
 }
 
 /// The error metrics (keys of the summary's `metrics`) of a case; the first
-/// is the headline error.
+/// is the headline error. Empty for a case without a reference.
 pub fn error_metrics(case: &Case) -> &'static [&'static str] {
     match case {
         Case::TaylorGreen(_) => &["l1_speed_error", "linf_velocity_error", "decay_rate_error"],
@@ -28,5 +32,7 @@ pub fn error_metrics(case: &Case) -> &'static [&'static str] {
         ],
         Case::Poiseuille(_) => &["centreline_velocity_error", "profile_linf_error"],
         Case::ClosedTank(_) => &["pressure_gradient_error", "mean_pressure_drift"],
+        // No reference: nothing to measure an error against.
+        Case::Shapes(_) => &[],
     }
 }
