@@ -25,6 +25,10 @@ fn shipped_scenes_are_valid() {
         "poiseuille",
         "closed_tank",
         "lobovsky_h300",
+        "hydrostatic_3d",
+        "shapes/dam_break",
+        "shapes/elliptical_drop",
+        "shapes/rotating_disc",
     ] {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("cases/{name}.toml"));
         Scene::load(&path).unwrap_or_else(|e| panic!("{e}"));

@@ -1,0 +1,192 @@
+//! Scenes of shapes (issue 11): affine initial flows without gravity keep
+//! what the equations conserve, at the rate the discretisation promises; a
+//! 3D tank at rest is hydrostatic; bad geometry is refused before anything
+//! is written.
+
+pub mod common;
+use common::*;
+use std::path::{Path, PathBuf};
+
+fn case(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("cases").join(name)
+}
+
+/// Runs `scene` with its spacing overridden; returns the summary.
+fn summary(test: &str, scene: &Path, spacing: f64) -> serde_json::Value {
+    let dir = scratch(&format!("{test}_{spacing}"));
+    let out = dir.join("run");
+    let (ok, _, err) = run(mpsph()
+        .args(["run", "--quiet", "--threads", "1", "--spacing"])
+        .arg(spacing.to_string())
+        .arg(scene)
+        .arg("--out")
+        .arg(&out));
+    assert!(ok, "{}: {err}", scene.display());
+    read_json(&out.join("summary.json"))
+}
+
+fn number(s: &serde_json::Value, key: &str) -> f64 {
+    metric(s, key)
+}
+
+/// Rigid rotation of a disc: Monaghan's symmetric pressure gradient gives
+/// central, antisymmetric pair forces, which conserve angular momentum but
+/// for the forces' evaluation at the predicted positions and the free
+/// surface's truncated support, both O(l0²) at a fixed Courant number. The
+/// relative drift must fall by at least 2^1.5 from R/20 to R/40 (order 2
+/// nominal; measured 3.6) and stay below 10⁻³.
+#[test]
+fn a_rotating_disc_keeps_its_angular_momentum_at_second_order() {
+    let scene = case("shapes/rotating_disc.toml");
+    let drift = |l0: f64| {
+        let s = summary("rotation", &scene, l0);
+        let (a, b) = (number(&s, "angular_momentum_start"), number(&s, "angular_momentum_end"));
+        assert!(a > 0.0, "counter-clockwise rotation: L > 0, got {a}");
+        ((b - a) / a).abs()
+    };
+    let (coarse, fine) = (drift(0.05), drift(0.025));
+    assert!(fine < 1e-3, "drift at R/20: {fine}");
+    assert!(
+        coarse / fine >= 2f64.powf(1.5),
+        "angular momentum drift {coarse} at R/10, {fine} at R/20: less than order 1.5"
+    );
+}
+
+/// The strained drop keeps its area: with the renormalised operators (exact
+/// for an affine velocity) what is lost comes from the free surface, where
+/// P = 0 is imposed at the particles' centres, l0/2 inside the surface: a
+/// first-order error. The moment volume's change must fall by at least
+/// 2^0.7 from R/10 to R/20 and stay within 1 % (measured 0.92 %, 0.50 %).
+#[test]
+fn a_strained_drop_keeps_its_area_at_first_order() {
+    let scene = case("shapes/elliptical_drop.toml");
+    let change = |l0: f64| number(&summary("strain", &scene, l0), "moment_volume_change").abs();
+    let (coarse, fine) = (change(0.05), change(0.025));
+    assert!(fine < 0.01, "area change at R/20: {fine}");
+    assert!(
+        coarse / fine >= 2f64.powf(0.7),
+        "area change {coarse} at R/10, {fine} at R/20: less than order 0.7"
+    );
+}
+
+/// A 3D tank at rest reaches ρ g (H − z): the bottom pressure within 2 %,
+/// where P = 0 at the surface particles' centres (l0/2 below the surface)
+/// accounts for l0/(2H) = 1.25 % at H/40, and the gradient ρ g to 10⁻³.
+#[test]
+fn a_3d_tank_at_rest_is_hydrostatic() {
+    let dir = scratch("hydrostatic_3d");
+    let out = dir.join("run");
+    let (ok, _, err) = run(mpsph()
+        .args(["run", "--quiet", "--end", "0.25"])
+        .arg(case("hydrostatic_3d.toml"))
+        .arg("--out")
+        .arg(&out));
+    assert!(ok, "{err}");
+    let s = read_json(&out.join("summary.json"));
+    let e = number(&s, "mean_bottom_pressure_error");
+    assert!(e < 0.02, "bottom pressure error {e}");
+    assert!(number(&s, "pressure_gradient_error") < 1e-3);
+    assert_eq!(number(&s, "particles_outside_tank"), 0.0);
+}
+
+const DROP: &str = include_str!("../cases/shapes/elliptical_drop.toml");
+
+/// `DROP` with `from` replaced by `to`, run: it must fail naming `key` and
+/// `reason`, and write nothing.
+fn refused(test: &str, from: &str, to: &str, key: &str, reason: &str) {
+    refused_all(test, &[(from, to)], key, reason)
+}
+
+fn refused_all(test: &str, edits: &[(&str, &str)], key: &str, reason: &str) {
+    let mut text = DROP.to_string();
+    for (from, to) in edits {
+        assert!(text.contains(from), "test setup: {from:?} not in the scene");
+        text = text.replacen(from, to, 1);
+    }
+    let dir = scratch(test);
+    let file = dir.join("bad.toml");
+    std::fs::write(&file, text).unwrap();
+    let out = dir.join("run");
+    let (ok, _, err) = run(mpsph().arg("run").arg(&file).arg("--out").arg(&out));
+    assert!(!ok, "{test}: accepted");
+    assert!(err.contains("bad.toml"), "{test}: the file is not named: {err}");
+    assert!(err.contains(key), "{test}: `{key}` is not named: {err}");
+    assert!(err.contains(reason), "{test}: no `{reason}`: {err}");
+    assert!(!out.exists(), "{test}: output written");
+}
+
+#[test]
+fn bad_geometry_is_refused_with_file_key_and_reason_and_nothing_is_written() {
+    let circle = "shape = \"circle\"\ncentre = [0.5, 0.5]\nradius = 0.5\n";
+    refused(
+        "negative_radius",
+        "radius = 0.5",
+        "radius = -0.5",
+        "case.fluid[0].radius",
+        "positive",
+    );
+    refused(
+        "empty_shape",
+        "radius = 0.5",
+        "radius = 0.001",
+        "case.fluid[0]",
+        "no lattice site",
+    );
+    refused(
+        "inverted_box",
+        circle,
+        "shape = \"box\"\nlo = [0.0, 0.0]\nhi = [1.0, -1.0]\n",
+        "case.fluid[0].hi",
+        "negative or zero size",
+    );
+    refused(
+        "outside_the_tank",
+        "[[case.fluid]]",
+        "container = { lo = [0.0, 0.0], hi = [0.6, 2.0] }\n[[case.fluid]]",
+        "case.fluid[0]",
+        "outside the container",
+    );
+    refused(
+        "inside_a_solid",
+        "[fluid]",
+        "[[case.solid]]\nshape = \"box\"\nlo = [0.4, 0.4]\nhi = [0.6, 0.6]\n\n[fluid]",
+        "pressure.walls",
+        "rows",
+    );
+    refused_all(
+        "inside_a_solid_rows",
+        &[
+            (
+                "[fluid]",
+                "[[case.solid]]\nshape = \"box\"\nlo = [0.4, 0.4]\nhi = [0.6, 0.6]\n\n[fluid]",
+            ),
+            (
+                "gradient = \"difference\"",
+                "gradient = \"difference\"\nwalls = \"rows\"",
+            ),
+        ],
+        "case.fluid[0]",
+        "inside a solid",
+    );
+    refused(
+        "wrong_dimension",
+        "centre = [0.5, 0.5]",
+        "centre = [0.5, 0.5, 0.5]",
+        "case.fluid[0].centre",
+        "2 finite components",
+    );
+    refused(
+        "cylinder_in_2d",
+        circle,
+        "shape = \"cylinder\"\ncentre = [0.5, 0.5]\naxis = \"z\"\nradius = 0.2\nlength = 0.5\n",
+        "case.fluid[0].shape",
+        "3D shape",
+    );
+    refused(
+        "gradient_not_square",
+        "gradient = [[-1.0, 0.0], [0.0, 1.0]]",
+        "gradient = [[-1.0, 0.0]]",
+        "case.velocity.gradient",
+        "2 rows of 2",
+    );
+}
