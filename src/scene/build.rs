@@ -366,6 +366,7 @@ mod tests {
             "shapes/dam_break",
             "shapes/elliptical_drop",
             "shapes/rotating_disc",
+            "shapes/dam_break_3d",
         ] {
             let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("cases/{name}.toml"));
             let mut s = Scene::load(&path).unwrap();
