@@ -183,10 +183,71 @@ fn bad_geometry_is_refused_with_file_key_and_reason_and_nothing_is_written() {
         "3D shape",
     );
     refused(
+        "missing_reference",
+        "[fluid]",
+        "[[case.gauge]]\nname = \"h\"\nat = [0.5]\nreference = { file = \"nope.csv\", column = \"h\" }\n\n[fluid]",
+        "case.gauge[0].reference",
+        "cannot read",
+    );
+    refused(
+        "gauge_in_3d_coordinates",
+        "[fluid]",
+        "[[case.gauge]]\nname = \"h\"\nat = [0.5, 0.5]\n\n[fluid]",
+        "case.gauge[0].at",
+        "1 finite components",
+    );
+    refused(
         "gradient_not_square",
         "gradient = [[-1.0, 0.0], [0.0, 1.0]]",
         "gradient = [[-1.0, 0.0]]",
         "case.velocity.gradient",
         "2 rows of 2",
     );
+}
+
+/// A 2D tank at rest with a gauge and a probe, a reference beside the
+/// scene file: the gauge reads the depth to the weight's quadrature error
+/// (≤ 0.62 % at R = 3 l0), the probe ρ g (H − l0/2 − y) (P = 0 at the top
+/// particles' centres, l0/2 below the surface) within 1 %, and the
+/// summary compares with the reference found relative to the scene.
+#[test]
+fn gauges_and_probes_read_a_tank_at_rest_against_a_reference() {
+    let dir = scratch("gauge_probe");
+    std::fs::write(
+        dir.join("depth.csv"),
+        "# SOURCE: the tank's depth, exact\nt_s,h_m,p_Pa\n0.0,0.2,1422.45\n1.0,0.2,1422.45\n",
+    )
+    .unwrap();
+    let hydro = include_str!("../cases/hydrostatic.toml");
+    let a = hydro.find("[case]").unwrap();
+    let b = hydro.find("[fluid]").unwrap();
+    let scene = format!(
+        "{}spacing = 0.01\n[case]\nkind = \"shapes\"\ncontainer = {{ lo = [0.0, 0.0], hi = [0.4, 0.3], open = [\"+y\"] }}\n\
+         initial_pressure = \"hydrostatic\"\n\
+         [[case.fluid]]\nshape = \"box\"\nlo = [0.0, 0.0]\nhi = [0.4, 0.2]\n\
+         [[case.gauge]]\nname = \"h\"\nat = [0.2]\nreference = {{ file = \"depth.csv\", column = \"h_m\", scale = 0.2 }}\n\
+         [[case.probe]]\nname = \"p\"\nat = [0.2, 0.05]\nreference = {{ file = \"depth.csv\", column = \"p_Pa\", plateau = [0.1, 0.2] }}\n\n{}",
+        hydro[..a].replace("spacing = 0.0025", "# spacing"),
+        hydro[b..].replace("end = 1.0", "end = 0.2"),
+    );
+    let file = dir.join("tank.toml");
+    std::fs::write(&file, scene).unwrap();
+    let out = dir.join("run");
+    // Run from elsewhere: the reference is found beside the scene, not in the working directory.
+    let (ok, _, err) = run(mpsph()
+        .current_dir(env!("CARGO_TARGET_TMPDIR"))
+        .args(["run", "--quiet"])
+        .arg(&file)
+        .arg("--out")
+        .arg(&out));
+    assert!(ok, "{err}");
+    let s = read_json(&out.join("summary.json"));
+    let h = number(&s, "h_end");
+    assert!((h / 0.2 - 1.0).abs() < 0.0065, "gauge {h}");
+    assert!(number(&s, "h_rms_error") < 0.0065);
+    let p = number(&s, "p_plateau");
+    let exact = 1000.0 * 9.81 * (0.2 - 0.005 - 0.05);
+    assert!((p / exact - 1.0).abs() < 0.01, "probe {p} against {exact}");
+    assert!(number(&s, "p_plateau_reference") == 1422.45);
+    assert!(out.join("h.png").exists() && out.join("p.png").exists());
 }

@@ -49,8 +49,8 @@ impl CaseMetrics for Metrics {
             "mean_pressure_drift": drift,
         })
     }
-    fn columns(&self) -> Vec<&'static str> {
-        vec!["mean_pressure", "pressure_gradient"]
+    fn columns(&self) -> Vec<String> {
+        ["mean_pressure", "pressure_gradient"].map(String::from).to_vec()
     }
     fn row(&self, _t: f64, s: &Particles) -> Vec<f64> {
         vec![

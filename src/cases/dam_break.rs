@@ -271,10 +271,10 @@ impl CaseMetrics for Metrics {
             "pressure_probes": probes,
         })
     }
-    fn columns(&self) -> Vec<&'static str> {
+    fn columns(&self) -> Vec<String> {
         let mut c = vec!["front_T", "front_Z", "spray_fraction", "height_tau", "height_eta"];
         c.extend(&PROBE_COLUMNS[..self.probes.len()]);
-        c
+        c.into_iter().map(String::from).collect()
     }
     fn row(&self, t: f64, s: &Particles) -> Vec<f64> {
         let b = self.last.unwrap_or(BodyFront {

@@ -74,8 +74,8 @@ impl CaseMetrics for Metrics {
             "particles_outside_tank": leaked,
         })
     }
-    fn columns(&self) -> Vec<&'static str> {
-        vec!["bottom_pressure", "bottom_pressure_exact"]
+    fn columns(&self) -> Vec<String> {
+        ["bottom_pressure", "bottom_pressure_exact"].map(String::from).to_vec()
     }
     fn row(&self, _t: f64, s: &Particles) -> Vec<f64> {
         vec![self.fit(s).map_or(f64::NAN, |f| f.0), self.exact.scale()]

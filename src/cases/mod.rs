@@ -4,6 +4,7 @@
 mod closed_tank;
 pub mod dam_break;
 mod hydrostatic;
+pub mod measure;
 mod poiseuille;
 pub mod shapes;
 mod taylor_green;
@@ -19,7 +20,7 @@ pub trait CaseMetrics {
     /// the case's headline error.
     fn summary(&self, t: f64, state: &Particles) -> serde_json::Value;
     /// The names of the per-step columns [`CaseMetrics::row`] gives.
-    fn columns(&self) -> Vec<&'static str>;
+    fn columns(&self) -> Vec<String>;
     /// The case's metrics now, for the time series.
     fn row(&self, t: f64, state: &Particles) -> Vec<f64>;
     /// Writes the case's plots into `dir` at the end of a run; returns their paths.
@@ -59,7 +60,7 @@ pub fn metrics_for(scene: &Scene, setup: &Setup) -> anyhow::Result<Box<dyn CaseM
         ),
         Case::Poiseuille(c) => Box::new(poiseuille::Metrics::new(c.body_force, nu, c.width, l0)),
         Case::ClosedTank(c) => Box::new(closed_tank::Metrics::new(rho, g, c.height)),
-        Case::Shapes(c) => Box::new(shapes::Metrics::new(c.dimension, rho, l0)),
+        Case::Shapes(c) => Box::new(shapes::Metrics::new(c, rho, l0)?),
     })
 }
 

@@ -49,8 +49,8 @@ impl CaseMetrics for Metrics {
             "profile_linf_error": self.profile_error(t, s),
         })
     }
-    fn columns(&self) -> Vec<&'static str> {
-        vec!["centreline_u", "centreline_u_exact"]
+    fn columns(&self) -> Vec<String> {
+        ["centreline_u", "centreline_u_exact"].map(String::from).to_vec()
     }
     fn row(&self, t: f64, s: &Particles) -> Vec<f64> {
         vec![self.centreline(s), self.exact.centreline(t)]

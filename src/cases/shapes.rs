@@ -7,6 +7,7 @@
 //! exactly (`C ↦ F C Fᵀ`) whatever the shape: the area or volume check of a
 //! strained drop.
 
+use super::measure::Measurement;
 use super::CaseMetrics;
 use crate::geometry::Vec3;
 use crate::particles::{Kind, Particles};
@@ -17,6 +18,8 @@ pub struct Metrics {
     mass: f64,
     l0: f64,
     start: Option<Integrals>,
+    /// The scene's probes and gauges.
+    measures: Vec<Measurement>,
 }
 
 /// The fluid's integrals at one time.
@@ -32,13 +35,22 @@ pub struct Integrals {
 }
 
 impl Metrics {
-    pub fn new(d: usize, rho: f64, l0: f64) -> Metrics {
-        Metrics {
+    pub fn new(c: &crate::scene::Shapes, rho: f64, l0: f64) -> anyhow::Result<Metrics> {
+        let d = c.dimension;
+        let mut measures = Vec::new();
+        for p in &c.probe {
+            measures.push(Measurement::probe(p, l0)?);
+        }
+        for g in &c.gauge {
+            measures.push(Measurement::gauge(g, l0)?);
+        }
+        Ok(Metrics {
             d,
             mass: rho * l0.powi(d as i32),
             l0,
             start: None,
-        }
+            measures,
+        })
     }
 
     /// The integrals of the fluid particles of `s`.
@@ -80,9 +92,12 @@ impl Metrics {
 }
 
 impl CaseMetrics for Metrics {
-    fn sample(&mut self, _t: f64, s: &Particles) {
+    fn sample(&mut self, t: f64, s: &Particles) {
         if self.start.is_none() {
             self.start = Some(self.integrals(s));
+        }
+        for m in &mut self.measures {
+            m.sample(t, s, self.d, self.l0);
         }
     }
     fn summary(&self, _t: f64, s: &Particles) -> serde_json::Value {
@@ -96,7 +111,11 @@ impl CaseMetrics for Metrics {
                 serde_json::json!(v(&i.angular_momentum))
             }
         };
-        serde_json::json!({
+        let mut out = serde_json::Map::new();
+        for m in &self.measures {
+            m.summary(&mut out);
+        }
+        let mut all = serde_json::json!({
             "kinetic_energy_start": start.kinetic_energy,
             "kinetic_energy_end": end.kinetic_energy,
             "angular_momentum_start": l(&start),
@@ -108,9 +127,22 @@ impl CaseMetrics for Metrics {
             "moment_volume_start": start.moment_volume,
             "moment_volume_end": end.moment_volume,
             "moment_volume_change": end.moment_volume / start.moment_volume - 1.0,
-        })
+        });
+        // The measurements first: a reference's error is the headline.
+        if let Some(m) = all.as_object_mut() {
+            out.append(m);
+        }
+        serde_json::Value::Object(out)
     }
-    fn columns(&self) -> Vec<&'static str> {
+    fn plots(&self, dir: &std::path::Path) -> anyhow::Result<Vec<std::path::PathBuf>> {
+        let mut out = Vec::new();
+        for m in &self.measures {
+            let unit = if m.is_gauge() { "water height [m]" } else { "p [Pa]" };
+            out.extend(m.plot(dir, unit)?);
+        }
+        Ok(out)
+    }
+    fn columns(&self) -> Vec<String> {
         let mut c = vec!["kinetic_energy", "centre_x", "centre_y"];
         if self.d == 3 {
             c.push("centre_z");
@@ -122,6 +154,8 @@ impl CaseMetrics for Metrics {
             c.push("extent_z");
         }
         c.push("moment_volume");
+        let mut c: Vec<String> = c.into_iter().map(String::from).collect();
+        c.extend(self.measures.iter().map(|m| m.name.clone()));
         c
     }
     fn row(&self, _t: f64, s: &Particles) -> Vec<f64> {
@@ -136,6 +170,7 @@ impl CaseMetrics for Metrics {
             r.push(i.extent.z);
         }
         r.push(i.moment_volume);
+        r.extend(self.measures.iter().map(|m| m.value(s, self.d, self.l0)));
         r
     }
 }

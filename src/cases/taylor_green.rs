@@ -51,8 +51,10 @@ impl CaseMetrics for Metrics {
             "decay_rate_error": rate.map(|r| (r - b).abs() / b.abs()),
         })
     }
-    fn columns(&self) -> Vec<&'static str> {
-        vec!["max_speed", "max_speed_exact", "l1_speed_error"]
+    fn columns(&self) -> Vec<String> {
+        ["max_speed", "max_speed_exact", "l1_speed_error"]
+            .map(String::from)
+            .to_vec()
     }
     fn row(&self, t: f64, s: &Particles) -> Vec<f64> {
         let (x, u) = Self::fluid(s);

@@ -340,7 +340,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         ]
         .map(String::from),
     );
-    columns.extend(metrics.columns().iter().map(|s| s.to_string()));
+    columns.extend(metrics.columns());
     let mut series = match &folder {
         Some(f) => Some(TimeSeries::create(&f.timeseries_path(), &columns)?),
         None => None,

@@ -25,6 +25,8 @@ pub struct Setup {
     pub has_walls: bool,
     /// The wall particles' lines that fluid must not cross.
     pub walls: Vec<WallPlane>,
+    /// The solid walls' shapes, which fluid must not enter.
+    pub solid: Vec<Shape>,
 }
 
 /// The geometry of `scene`: its shapes, or the built-in case's box tank and
@@ -225,6 +227,7 @@ pub fn build(scene: &Scene) -> Setup {
         dim,
         has_walls,
         walls: planes,
+        solid: geo.solid.clone(),
     }
 }
 

@@ -109,6 +109,67 @@ pub struct Shapes {
     /// The fluid's pressure at t = 0.
     #[serde(default)]
     pub initial_pressure: InitialPressure,
+    /// Pressure probes at points (a time-series column each).
+    #[serde(default)]
+    pub probe: Vec<Probe>,
+    /// Water-height gauges: vertical lines through the fluid.
+    #[serde(default)]
+    pub gauge: Vec<Gauge>,
+}
+
+/// The pressure at a point: the mean over the fluid and wall particles
+/// within `radius · l0` of it (a sensor-sized patch, as the dam break's
+/// wall probes; single particle pressures are noisy).
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Probe {
+    /// The column's name in the time series and the summary.
+    pub name: String,
+    pub at: Vec<f64>,
+    /// In units of `l0`.
+    #[serde(default = "two_f64")]
+    pub radius: f64,
+    #[serde(default)]
+    pub reference: Option<Reference>,
+}
+
+/// The water height over the floor at a horizontal position: the fluid
+/// volume near the vertical line, weighted by a smooth profile of radius
+/// `radius · l0` across it, divided by the profile's cross-section (a drop of
+/// spray counts only with its volume).
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Gauge {
+    pub name: String,
+    /// The horizontal coordinates: x in 2D, (x, y) in 3D.
+    pub at: Vec<f64>,
+    /// In units of `l0`; at 3 the profile's lattice sum is within 0.7 % of
+    /// its integral whatever the line's place on the lattice (1.3 % at 2).
+    #[serde(default = "three_f64")]
+    pub radius: f64,
+    #[serde(default)]
+    pub reference: Option<Reference>,
+}
+
+/// A measured signal to compare with: a CSV file (`#` lines are comments,
+/// then a header; the first column is time in s), relative to the scene file.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Reference {
+    pub file: String,
+    pub column: String,
+    /// The time window of the RMS error [s]; default: the run's span.
+    #[serde(default)]
+    pub window: Option<[f64; 2]>,
+    /// The RMS error is divided by this; default: the reference's largest |value| in the window.
+    #[serde(default)]
+    pub scale: Option<f64>,
+    /// Arrival: the first time the signal exceeds this (run and reference alike).
+    #[serde(default)]
+    pub threshold: Option<f64>,
+    /// A window [s] whose mean is the plateau (run and reference alike).
+    #[serde(default)]
+    pub plateau: Option<[f64; 2]>,
 }
 
 /// A box tank's inside and the faces without a wall.
@@ -755,6 +816,12 @@ impl Default for FreeSurface {
     }
 }
 
+fn three_f64() -> f64 {
+    3.0
+}
+fn two_f64() -> f64 {
+    2.0
+}
 fn two() -> usize {
     2
 }

@@ -44,16 +44,35 @@ impl Scene {
             key: String::new(),
             message: format!("cannot read: {e}"),
         })?;
-        Scene::parse(&file, &text)
+        Scene::parse_in(&file, &text, path.parent())
     }
 
-    /// Parses and checks scene text; `file` names it in errors.
+    /// Parses and checks scene text; `file` names it in errors; relative
+    /// reference files are relative to the working directory.
     pub fn parse(file: &str, text: &str) -> Result<Scene, SceneError> {
-        let scene: Scene = toml::from_str(text).map_err(|e| SceneError {
+        Scene::parse_in(file, text, None)
+    }
+
+    /// As [`Scene::parse`], with relative reference files taken relative to
+    /// `dir` (the scene file's directory) and stored resolved.
+    pub fn parse_in(file: &str, text: &str, dir: Option<&Path>) -> Result<Scene, SceneError> {
+        let mut scene: Scene = toml::from_str(text).map_err(|e| SceneError {
             file: file.to_string(),
             key: String::new(),
             message: e.to_string().trim_end().replace('\n', "\n  "),
         })?;
+        if let (Case::Shapes(c), Some(dir)) = (&mut scene.case, dir) {
+            let refs = c
+                .probe
+                .iter_mut()
+                .filter_map(|p| p.reference.as_mut())
+                .chain(c.gauge.iter_mut().filter_map(|g| g.reference.as_mut()));
+            for r in refs {
+                if Path::new(&r.file).is_relative() {
+                    r.file = dir.join(&r.file).display().to_string();
+                }
+            }
+        }
         scene.validate(file)?;
         Ok(scene)
     }
@@ -556,6 +575,68 @@ impl Scene {
                     ));
                 }
                 positive("case.velocity.wavelength".into(), *wavelength)?;
+            }
+        }
+        let mut names = std::collections::BTreeSet::new();
+        let measures = c
+            .probe
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (format!("case.probe[{i}]"), &p.name, &p.at, d, p.radius, &p.reference))
+            .chain(c.gauge.iter().enumerate().map(|(i, g)| {
+                (
+                    format!("case.gauge[{i}]"),
+                    &g.name,
+                    &g.at,
+                    d - 1,
+                    g.radius,
+                    &g.reference,
+                )
+            }));
+        for (key, name, at, n, radius, reference) in measures {
+            if name.is_empty() || !name.chars().all(|ch| ch.is_ascii_alphanumeric() || ch == '_') {
+                return Err(err(
+                    format!("{key}.name"),
+                    format!("= {name:?}: a name is letters, digits and `_` (it names a CSV column and a PNG)"),
+                ));
+            }
+            if !names.insert(name.clone()) {
+                return Err(err(
+                    format!("{key}.name"),
+                    format!("= {name:?}: another probe or gauge has this name"),
+                ));
+            }
+            if at.len() != n || at.iter().any(|x| !x.is_finite()) {
+                return Err(err(
+                    format!("{key}.at"),
+                    format!("= {at:?}: needs {n} finite components (a gauge's are the horizontal ones)"),
+                ));
+            }
+            if !(radius.is_finite() && radius > 0.0 && radius <= 10.0) {
+                return Err(err(
+                    format!("{key}.radius"),
+                    format!("= {radius}: in units of l0, must lie in (0, 10]"),
+                ));
+            }
+            if let Some(r) = reference {
+                crate::cases::measure::load_reference(Path::new(&r.file), &r.column)
+                    .map_err(|m| err(format!("{key}.reference"), m))?;
+                for (k, w) in [("window", r.window), ("plateau", r.plateau)] {
+                    if let Some([a, b]) = w {
+                        if !(a.is_finite() && b.is_finite() && a < b) {
+                            return Err(err(
+                                format!("{key}.reference.{k}"),
+                                format!("= [{a}, {b}]: must be [start, end] with start < end"),
+                            ));
+                        }
+                    }
+                }
+                if let Some(v) = r.scale.filter(|v| !(v.is_finite() && *v > 0.0)) {
+                    return Err(err(
+                        format!("{key}.reference.scale"),
+                        format!("= {v}: must be positive"),
+                    ));
+                }
             }
         }
         if !c.solid.is_empty() && self.pressure.walls == WallModel::Mirror {

@@ -126,6 +126,8 @@ pub struct Projection<'s> {
     /// The rest of the body force, added to the velocity in stage 3.
     pub explicit_force: Vec3,
     pub walls: Vec<WallPlane>,
+    /// Solid walls (obstacles) that fluid must not enter, as a region of shapes.
+    solid: Vec<crate::scene::Shape>,
     pub times: StageTimes,
     pub runs: StageRuns,
     pub ppe: PressureSolver<'s>,
@@ -258,6 +260,7 @@ impl<'s> Projection<'s> {
             gravity_in_pressure,
             explicit_force,
             walls: setup.walls.clone(),
+            solid: setup.solid.clone(),
             times: StageTimes::default(),
             runs: StageRuns::default(),
             ppe,
@@ -774,6 +777,13 @@ impl<'s> Projection<'s> {
                 (&mut state.x, &mut state.u),
                 margin,
                 self.l0 + margin,
+                &mut inside_wall,
+            ) + stages::enforce_solid(
+                &self.solid,
+                self.domain.dim.d(),
+                &state.kind,
+                (&mut state.x, &mut state.u),
+                self.l0,
                 &mut inside_wall,
             )
         } else {

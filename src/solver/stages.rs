@@ -209,6 +209,57 @@ pub fn enforce_walls(
     crossed
 }
 
+/// Puts back every fluid particle that entered a solid wall (the region of
+/// `solid`'s shapes) onto its surface along the distance's gradient, normal
+/// velocity reversed and damped as at a plane wall; returns how many.
+/// Particles deeper than `deep` are listed in `inside` (a wall that failed).
+pub fn enforce_solid(
+    solid: &[crate::scene::Shape],
+    d: usize,
+    kind: &[Kind],
+    (x, u): (&mut [Vec3], &mut [Vec3]),
+    deep: f64,
+    inside: &mut Vec<usize>,
+) -> usize {
+    use crate::scene::shapes::{region_bounds, region_distance};
+    let Some((lo, hi)) = region_bounds(solid, d) else {
+        return 0;
+    };
+    let h = 1e-6 * deep;
+    let mut crossed = 0;
+    for i in 0..x.len() {
+        if kind[i] != Kind::Fluid || (0..d).any(|k| x[i][k] < lo[k] || x[i][k] > hi[k]) {
+            continue;
+        }
+        let q = region_distance(solid, &x[i], d);
+        if q >= 0.0 {
+            continue;
+        }
+        let mut n = Vec3::zeros();
+        for k in 0..d {
+            let (mut a, mut b) = (x[i], x[i]);
+            a[k] += h;
+            b[k] -= h;
+            n[k] = region_distance(solid, &a, d) - region_distance(solid, &b, d);
+        }
+        let norm = n.norm();
+        if norm == 0.0 {
+            continue;
+        }
+        n /= norm;
+        if -q > deep && inside.last() != Some(&i) {
+            inside.push(i);
+        }
+        x[i] += -q * n;
+        let un = u[i].dot(&n);
+        if un < 0.0 {
+            u[i] -= 1.2 * un * n;
+        }
+        crossed += 1;
+    }
+    crossed
+}
+
 /// Koshizuka's collision model (Koshizuka & Oka 1996; textbook code): two
 /// particles closer than `distance` that approach each other exchange the
 /// normal part of their relative velocity with restitution `e`. Fixed
