@@ -5,7 +5,10 @@
 //! peak resident memory per particle after each case (the high-water mark of
 //! the process so far, so meaningful for the largest case). Prints a table;
 //! run with `cargo bench --bench step` (about three minutes here), and
-//! `RAYON_NUM_THREADS=1 cargo bench --bench step` for one core.
+//! `RAYON_NUM_THREADS=1 cargo bench --bench step` for one core. The 3D
+//! hydrostatic tank runs first (at about 2·10⁴ and 10⁵ particles), so that
+//! its memory column is its own; `MPSPH_BENCH_FILTER=3d` runs only the
+//! scenes whose file name contains the text.
 
 use mpsph::petsc::Session;
 use mpsph::scene::{self, Scene};
@@ -23,7 +26,10 @@ fn scene(file: &str, spacing: f64) -> Scene {
 fn main() {
     let session = Session::init(&[]).expect("PETSc");
     mpsph::threads::init(None, session.size()).expect("threads");
+    let filter = std::env::var("MPSPH_BENCH_FILTER").unwrap_or_default();
     let cases = [
+        ("hydrostatic_3d.toml", 0.0025, 10),
+        ("hydrostatic_3d.toml", 0.00125, 5),
         ("taylor_green.toml", 0.01, 20),
         ("taylor_green.toml", 1.0 / 316.0, 10),
         ("taylor_green.toml", 0.001, 3),
@@ -48,7 +54,7 @@ fn main() {
         "solve%",
         "B/part"
     );
-    for (file, l0, steps) in cases {
+    for (file, l0, steps) in cases.into_iter().filter(|c| c.0.contains(filter.as_str())) {
         let s = scene(file, l0);
         let setup = scene::build(&s);
         let mut state = setup.particles.clone();

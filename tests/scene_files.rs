@@ -30,6 +30,7 @@ fn shipped_scenes_are_valid() {
         "shapes/elliptical_drop",
         "shapes/rotating_disc",
         "shapes/dam_break_3d",
+        "marin",
     ] {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("cases/{name}.toml"));
         Scene::load(&path).unwrap_or_else(|e| panic!("{e}"));

@@ -183,6 +183,13 @@ fn bad_geometry_is_refused_with_file_key_and_reason_and_nothing_is_written() {
         "3D shape",
     );
     refused(
+        "missing_mesh",
+        circle,
+        "shape = \"mesh\"\nfile = \"nope.stl\"\n",
+        "case.fluid[0].file",
+        "cannot read",
+    );
+    refused(
         "missing_reference",
         "[fluid]",
         "[[case.gauge]]\nname = \"h\"\nat = [0.5]\nreference = { file = \"nope.csv\", column = \"h\" }\n\n[fluid]",

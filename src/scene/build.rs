@@ -370,6 +370,7 @@ mod tests {
             "shapes/elliptical_drop",
             "shapes/rotating_disc",
             "shapes/dam_break_3d",
+            "marin",
         ] {
             let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("cases/{name}.toml"));
             let mut s = Scene::load(&path).unwrap();

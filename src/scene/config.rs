@@ -287,6 +287,16 @@ pub enum Shape {
         #[serde(default)]
         subtract: bool,
     },
+    /// 3D: a closed triangle mesh (STL, ASCII or binary; the file relative
+    /// to the scene's), inside by its winding number.
+    Mesh {
+        file: String,
+        #[serde(default)]
+        subtract: bool,
+        /// The triangles, read when the scene is parsed.
+        #[serde(skip)]
+        mesh: Option<std::sync::Arc<super::shapes::TriMesh>>,
+    },
 }
 
 /// The fluid's velocity at t = 0.

@@ -61,6 +61,24 @@ impl Scene {
             key: String::new(),
             message: e.to_string().trim_end().replace('\n', "\n  "),
         })?;
+        if let Case::Shapes(c) = &mut scene.case {
+            // Meshes are read now, once: their triangles are the shape.
+            for (group, shapes) in [("case.fluid", &mut c.fluid), ("case.solid", &mut c.solid)] {
+                for (i, s) in shapes.iter_mut().enumerate() {
+                    if let Shape::Mesh { file: f, mesh, .. } = s {
+                        if let (Some(dir), true) = (dir, Path::new(f.as_str()).is_relative()) {
+                            *f = dir.join(f.as_str()).display().to_string();
+                        }
+                        let m = shapes::TriMesh::read(Path::new(f.as_str())).map_err(|message| SceneError {
+                            file: file.to_string(),
+                            key: format!("{group}[{i}].file"),
+                            message,
+                        })?;
+                        *mesh = Some(std::sync::Arc::new(m));
+                    }
+                }
+            }
+        }
         if let (Case::Shapes(c), Some(dir)) = (&mut scene.case, dir) {
             let refs = c
                 .probe
@@ -475,6 +493,11 @@ impl Scene {
                         positive(format!("{key}.radius"), *radius)?;
                         positive(format!("{key}.length"), *length)?;
                         let _ = axis;
+                    }
+                    Shape::Mesh { .. } => {
+                        if d != 3 {
+                            return Err(err(format!("{key}.shape"), "a mesh is a 3D shape".into()));
+                        }
                     }
                     Shape::Polygon { vertices, .. } => {
                         if d != 2 {

@@ -48,7 +48,8 @@ impl Shape {
             | Shape::Sphere { subtract, .. }
             | Shape::Ellipsoid { subtract, .. }
             | Shape::Cylinder { subtract, .. }
-            | Shape::Polygon { subtract, .. } => *subtract,
+            | Shape::Polygon { subtract, .. }
+            | Shape::Mesh { subtract, .. } => *subtract,
         }
     }
 
@@ -60,6 +61,7 @@ impl Shape {
             Shape::Ellipsoid { .. } => "ellipsoid",
             Shape::Cylinder { .. } => "cylinder",
             Shape::Polygon { .. } => "polygon",
+            Shape::Mesh { .. } => "mesh",
         }
     }
 
@@ -107,6 +109,7 @@ impl Shape {
                 let (q1, q2) = (radial - radius, (x[ax] - c[ax]).abs() - 0.5 * length);
                 (q1.max(0.0).powi(2) + q2.max(0.0).powi(2)).sqrt() + q1.max(q2).min(0.0)
             }
+            Shape::Mesh { mesh, .. } => mesh.as_ref().map_or(f64::INFINITY, |m| m.distance(x)),
             Shape::Polygon { vertices, .. } => {
                 let (px, py) = (x[0], x[1]);
                 let n = vertices.len();
@@ -158,6 +161,7 @@ impl Shape {
                 h[axis.index()] = 0.5 * length;
                 (point(centre) - h, point(centre) + h)
             }
+            Shape::Mesh { mesh, .. } => mesh.as_ref().map_or((Vec3::zeros(), Vec3::zeros()), |m| (m.lo, m.hi)),
             Shape::Polygon { vertices, .. } => {
                 let mut lo = Vec3::from_element(f64::INFINITY);
                 let mut hi = Vec3::from_element(f64::NEG_INFINITY);
@@ -172,6 +176,115 @@ impl Shape {
         };
         flatten(lo, hi, d)
     }
+}
+
+/// A closed triangle mesh: its triangles and box.
+#[derive(Debug, PartialEq)]
+pub struct TriMesh {
+    pub triangles: Vec<[Vec3; 3]>,
+    pub lo: Vec3,
+    pub hi: Vec3,
+}
+
+impl TriMesh {
+    /// Reads an STL file (`stl_io`, ASCII or binary) and checks that it is
+    /// closed: every edge shared by exactly two triangles, once each way.
+    pub fn read(path: &std::path::Path) -> Result<TriMesh, String> {
+        let mut f = std::fs::File::open(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+        let m = stl_io::read_stl(&mut f).map_err(|e| format!("{}: not an STL file: {e}", path.display()))?;
+        if m.faces.is_empty() {
+            return Err(format!("{}: no triangles", path.display()));
+        }
+        let mut edges = std::collections::HashMap::<(usize, usize), i32>::new();
+        for t in &m.faces {
+            for k in 0..3 {
+                let (a, b) = (t.vertices[k], t.vertices[(k + 1) % 3]);
+                *edges.entry((a, b)).or_default() += 1;
+            }
+        }
+        let open = edges
+            .iter()
+            .filter(|(&(a, b), &n)| n != 1 || edges.get(&(b, a)) != Some(&1))
+            .count();
+        if open > 0 {
+            return Err(format!(
+                "{}: the mesh is not closed ({open} of its {} directed edges lack exactly one opposite edge: \
+                 a hole, a non-manifold edge or a flipped triangle)",
+                path.display(),
+                edges.len()
+            ));
+        }
+        let v = |i: usize| {
+            let p = m.vertices[i].0;
+            Vec3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+        };
+        let triangles: Vec<[Vec3; 3]> = m
+            .faces
+            .iter()
+            .map(|t| [v(t.vertices[0]), v(t.vertices[1]), v(t.vertices[2])])
+            .collect();
+        let (mut lo, mut hi) = (Vec3::from_element(f64::INFINITY), Vec3::from_element(f64::NEG_INFINITY));
+        for p in triangles.iter().flatten() {
+            lo = lo.inf(p);
+            hi = hi.sup(p);
+        }
+        Ok(TriMesh { triangles, lo, hi })
+    }
+
+    /// Signed distance: the nearest triangle's distance, negative where
+    /// the winding number (the triangles' solid angles over 4π, van
+    /// Oosterom & Strackee 1983) exceeds ½, whichever way they are oriented.
+    pub fn distance(&self, x: &Vec3) -> f64 {
+        let (mut d2, mut omega) = (f64::INFINITY, 0.0);
+        for [a, b, c] in &self.triangles {
+            d2 = d2.min((closest_on_triangle(x, a, b, c) - x).norm_squared());
+            let (p, q, r) = (a - x, b - x, c - x);
+            let (lp, lq, lr) = (p.norm(), q.norm(), r.norm());
+            let num = p.dot(&q.cross(&r));
+            let den = lp * lq * lr + p.dot(&q) * lr + q.dot(&r) * lp + r.dot(&p) * lq;
+            omega += 2.0 * num.atan2(den);
+        }
+        let inside = (omega / (4.0 * std::f64::consts::PI)).abs() > 0.5;
+        if inside {
+            -d2.sqrt()
+        } else {
+            d2.sqrt()
+        }
+    }
+}
+
+/// The point of triangle `abc` closest to `p` (Ericson, Real-Time Collision
+/// Detection, 2005, §5.1.5).
+fn closest_on_triangle(p: &Vec3, a: &Vec3, b: &Vec3, c: &Vec3) -> Vec3 {
+    let (ab, ac, ap) = (b - a, c - a, p - a);
+    let (d1, d2) = (ab.dot(&ap), ac.dot(&ap));
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return *a;
+    }
+    let bp = p - b;
+    let (d3, d4) = (ab.dot(&bp), ac.dot(&bp));
+    if d3 >= 0.0 && d4 <= d3 {
+        return *b;
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        return a + ab * (d1 / (d1 - d3));
+    }
+    let cp = p - c;
+    let (d5, d6) = (ab.dot(&cp), ac.dot(&cp));
+    if d6 >= 0.0 && d5 <= d6 {
+        return *c;
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        return a + ac * (d2 / (d2 - d6));
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
+    }
+    let denom = 1.0 / (va + vb + vc);
+    a + ab * (vb * denom) + ac * (vc * denom)
 }
 
 /// `(lo, hi)` with the components beyond `d` set to zero.
@@ -615,6 +728,90 @@ mod tests {
         let (key, why) = tiny.check().unwrap_err();
         assert_eq!(key, "case.fluid[0]");
         assert!(why.contains("no lattice site"), "{why}");
+    }
+
+    /// The 12 triangles of the box `[lo, hi]`, each turned to face outwards.
+    fn box_triangles(lo: [f32; 3], hi: [f32; 3]) -> Vec<stl_io::Triangle> {
+        let corner = |i: usize| {
+            stl_io::Vector::new([
+                if i & 1 == 0 { lo[0] } else { hi[0] },
+                if i & 2 == 0 { lo[1] } else { hi[1] },
+                if i & 4 == 0 { lo[2] } else { hi[2] },
+            ])
+        };
+        let c = Vec3::new(
+            0.5 * (lo[0] + hi[0]) as f64,
+            0.5 * (lo[1] + hi[1]) as f64,
+            0.5 * (lo[2] + hi[2]) as f64,
+        );
+        let v = |p: stl_io::Vertex| Vec3::new(p.0[0] as f64, p.0[1] as f64, p.0[2] as f64);
+        // Faces by corner bits: x = 0/1, y = 0/1, z = 0/1.
+        let quads = [
+            [0, 2, 6, 4],
+            [1, 3, 7, 5],
+            [0, 1, 5, 4],
+            [2, 3, 7, 6],
+            [0, 1, 3, 2],
+            [4, 5, 7, 6],
+        ];
+        let mut out = Vec::new();
+        for q in quads {
+            for t in [[q[0], q[1], q[2]], [q[0], q[2], q[3]]] {
+                let mut t = t.map(corner);
+                let n = (v(t[1]) - v(t[0])).cross(&(v(t[2]) - v(t[0])));
+                if n.dot(&(v(t[0]) - c)) < 0.0 {
+                    t.swap(1, 2);
+                }
+                out.push(stl_io::Triangle {
+                    normal: stl_io::Vector::new([0.0; 3]),
+                    vertices: t,
+                });
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn a_closed_mesh_fills_as_its_box_and_an_open_one_is_refused() {
+        let dir = std::env::temp_dir().join("mpsph_mesh_test");
+        std::fs::create_dir_all(&dir).unwrap();
+        let (lo, hi) = ([0.1f32, 0.1, 0.05], [0.3f32, 0.2, 0.25]);
+        let tris = box_triangles(lo, hi);
+        let file = dir.join("box.stl");
+        let mut f = std::fs::File::create(&file).unwrap();
+        stl_io::write_stl(&mut f, tris.iter()).unwrap();
+        drop(f);
+        let mesh = TriMesh::read(&file).unwrap();
+        let l0 = 0.01;
+        let m = geometry(
+            3,
+            l0,
+            vec![Shape::Mesh {
+                file: file.display().to_string(),
+                subtract: false,
+                mesh: Some(std::sync::Arc::new(mesh)),
+            }],
+        );
+        let b = geometry(3, l0, vec![bx(&lo.map(f64::from), &hi.map(f64::from), false)]);
+        assert_eq!(m.count(), b.count());
+        assert_eq!(m.count().0, 20 * 10 * 20);
+        // Distances agree with the box's exact ones, inside and out (f32 vertices: 1e-7).
+        for x in [
+            Vec3::new(0.2, 0.15, 0.15),
+            Vec3::new(0.35, 0.15, 0.1),
+            Vec3::new(0.0, 0.0, 0.0),
+            Vec3::new(0.12, 0.19, 0.06),
+        ] {
+            let (dm, db) = (m.fluid[0].distance(&x, 3), b.fluid[0].distance(&x, 3));
+            assert!((dm - db).abs() < 1e-6, "{x:?}: mesh {dm}, box {db}");
+        }
+        // Without one triangle the mesh has a hole.
+        let open = dir.join("open.stl");
+        let mut f = std::fs::File::create(&open).unwrap();
+        stl_io::write_stl(&mut f, tris[..11].iter()).unwrap();
+        drop(f);
+        let e = TriMesh::read(&open).unwrap_err();
+        assert!(e.contains("not closed"), "{e}");
     }
 
     impl Shape {
