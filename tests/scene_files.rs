@@ -31,6 +31,10 @@ fn shipped_scenes_are_valid() {
         "shapes/rotating_disc",
         "shapes/dam_break_3d",
         "marin",
+        "shapes/hydrostatic",
+        "shapes/taylor_green",
+        "shapes/poiseuille",
+        "shapes/closed_tank",
     ] {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("cases/{name}.toml"));
         Scene::load(&path).unwrap_or_else(|e| panic!("{e}"));

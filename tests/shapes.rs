@@ -258,3 +258,42 @@ fn gauges_and_probes_read_a_tank_at_rest_against_a_reference() {
     assert!(number(&s, "p_plateau_reference") == 1422.45);
     assert!(out.join("h.png").exists() && out.join("p.png").exists());
 }
+
+/// The five built-in cases written as scenes of shapes (`cases/shapes/`):
+/// the same particles, the same domain, the reference by name, so after 20
+/// steps the same state to the bit and the same metrics exactly.
+#[test]
+fn the_built_in_cases_as_shapes_give_their_metrics_to_the_bit() {
+    for name in ["dam_break", "hydrostatic", "taylor_green", "poiseuille", "closed_tank"] {
+        let dir = scratch(&format!("as_shapes_{name}"));
+        let go = |scene: PathBuf, out: &Path| {
+            let (ok, _, err) = run(mpsph()
+                .args(["run", "--quiet", "--max-steps", "20", "--threads", "1"])
+                .arg(scene)
+                .arg("--out")
+                .arg(out));
+            assert!(ok, "{name}: {err}");
+            read_json(&out.join("summary.json"))
+        };
+        let a = go(case(&format!("{name}.toml")), &dir.join("kind"));
+        let b = go(case(&format!("shapes/{name}.toml")), &dir.join("shapes"));
+        let (ma, mb) = (a["metrics"].as_object().unwrap(), &b["metrics"]);
+        assert!(!ma.is_empty());
+        for (k, v) in ma {
+            assert_eq!(&mb[k], v, "{name}: metric {k}");
+        }
+        let last = |d: &Path| {
+            let mut f: Vec<_> = std::fs::read_dir(d)
+                .unwrap()
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|e| e == "vtu"))
+                .collect();
+            f.sort();
+            std::fs::read(f.last().unwrap()).unwrap()
+        };
+        assert!(
+            last(&dir.join("kind")) == last(&dir.join("shapes")),
+            "{name}: last frames differ"
+        );
+    }
+}

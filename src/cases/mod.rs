@@ -60,8 +60,53 @@ pub fn metrics_for(scene: &Scene, setup: &Setup) -> anyhow::Result<Box<dyn CaseM
         ),
         Case::Poiseuille(c) => Box::new(poiseuille::Metrics::new(c.body_force, nu, c.width, l0)),
         Case::ClosedTank(c) => Box::new(closed_tank::Metrics::new(rho, g, c.height)),
-        Case::Shapes(c) => Box::new(shapes::Metrics::new(c, rho, l0)?),
+        Case::Shapes(c) => {
+            let own = shapes::Metrics::new(c, rho, l0)?;
+            match c.reference.as_ref() {
+                Some(r) => {
+                    let mut known = scene.clone();
+                    known.case = r.clone();
+                    Box::new(Both(metrics_for(&known, setup)?, own))
+                }
+                None => Box::new(own),
+            }
+        }
     })
+}
+
+/// A known case's metrics and a scene of shapes' own, in that order.
+struct Both(Box<dyn CaseMetrics>, shapes::Metrics);
+
+impl CaseMetrics for Both {
+    fn sample(&mut self, t: f64, state: &Particles) {
+        self.0.sample(t, state);
+        self.1.sample(t, state);
+    }
+    fn summary(&self, t: f64, state: &Particles) -> serde_json::Value {
+        let mut a = self.0.summary(t, state);
+        if let (Some(a), serde_json::Value::Object(mut b)) = (a.as_object_mut(), self.1.summary(t, state)) {
+            a.append(&mut b);
+        }
+        a
+    }
+    fn columns(&self) -> Vec<String> {
+        let mut c = self.0.columns();
+        c.extend(self.1.columns());
+        c
+    }
+    fn row(&self, t: f64, state: &Particles) -> Vec<f64> {
+        let mut r = self.0.row(t, state);
+        r.extend(self.1.row(t, state));
+        r
+    }
+    fn plots(&self, dir: &std::path::Path) -> anyhow::Result<Vec<std::path::PathBuf>> {
+        let mut p = self.0.plots(dir)?;
+        p.extend(self.1.plots(dir)?);
+        Ok(p)
+    }
+    fn snapshot_times(&self) -> Vec<(String, f64)> {
+        self.0.snapshot_times()
+    }
 }
 
 /// Least-squares line `p = a + b y` (`y` the coordinate along `axis`)

@@ -371,6 +371,10 @@ mod tests {
             "shapes/rotating_disc",
             "shapes/dam_break_3d",
             "marin",
+            "shapes/hydrostatic",
+            "shapes/taylor_green",
+            "shapes/poiseuille",
+            "shapes/closed_tank",
         ] {
             let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("cases/{name}.toml"));
             let mut s = Scene::load(&path).unwrap();

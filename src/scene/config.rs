@@ -115,6 +115,11 @@ pub struct Shapes {
     /// Water-height gauges: vertical lines through the fluid.
     #[serde(default)]
     pub gauge: Vec<Gauge>,
+    /// A reference the code knows, by the name and parameters of a built-in
+    /// case (`kind = "dam_break"`, `"taylor_green"`, …): its error metrics
+    /// come first in the summary, as that case's would.
+    #[serde(default)]
+    pub reference: Option<Case>,
 }
 
 /// The pressure at a point: the mean over the fluid and wall particles

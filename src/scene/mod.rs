@@ -662,6 +662,20 @@ impl Scene {
                 }
             }
         }
+        if let Some(r) = c.reference.as_ref() {
+            if matches!(r, Case::Shapes(_)) {
+                return Err(err(
+                    "case.reference.kind".into(),
+                    "a reference is a built-in case, not shapes".into(),
+                ));
+            }
+            let mut known = self.clone();
+            known.case = r.clone();
+            known.validate_case(file).map_err(|e| SceneError {
+                key: e.key.replacen("case.", "case.reference.", 1),
+                ..e
+            })?;
+        }
         if !c.solid.is_empty() && self.pressure.walls == WallModel::Mirror {
             return Err(err(
                 "pressure.walls".into(),

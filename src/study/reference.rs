@@ -12,10 +12,13 @@ pub fn reference_length(case: &Case) -> (f64, &'static str) {
         Case::Hydrostatic(c) => (c.depth, "water depth H"),
         Case::Poiseuille(c) => (c.width, "channel width"),
         Case::ClosedTank(c) => (c.height, "tank height"),
-        Case::Shapes(c) => {
-            let (lo, hi) = crate::scene::shapes::region_bounds(&c.fluid, c.dimension).unwrap_or_default();
-            ((hi - lo).max(), "the fluid's largest extent")
-        }
+        Case::Shapes(c) => match c.reference.as_ref() {
+            Some(r) => reference_length(r),
+            None => {
+                let (lo, hi) = crate::scene::shapes::region_bounds(&c.fluid, c.dimension).unwrap_or_default();
+                ((hi - lo).max(), "the fluid's largest extent")
+            }
+        },
     }
 }
 
@@ -32,7 +35,7 @@ pub fn error_metrics(case: &Case) -> &'static [&'static str] {
         ],
         Case::Poiseuille(_) => &["centreline_velocity_error", "profile_linf_error"],
         Case::ClosedTank(_) => &["pressure_gradient_error", "mean_pressure_drift"],
-        // No reference: nothing to measure an error against.
-        Case::Shapes(_) => &[],
+        // Without a known reference, nothing to measure an error against.
+        Case::Shapes(c) => c.reference.as_ref().map_or(&[], error_metrics),
     }
 }
