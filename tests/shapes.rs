@@ -183,6 +183,13 @@ fn bad_geometry_is_refused_with_file_key_and_reason_and_nothing_is_written() {
         "3D shape",
     );
     refused(
+        "too_big_for_the_machine",
+        "spacing = 0.025",
+        "spacing = 1.0e-6",
+        "spacing",
+        "available",
+    );
+    refused(
         "missing_mesh",
         circle,
         "shape = \"mesh\"\nfile = \"nope.stl\"\n",

@@ -665,12 +665,12 @@ fn snapshot(path: &Path, state: &Particles, view: &SnapshotView, (label, t): (&s
 
 /// Peak memory per particle, rounded up from the 3,689 bytes measured at 10⁶
 /// particles in 2D (README, "Stiff and extreme cases"); in 3D from the
-/// 6.5 kB measured on the 3D hydrostatic tank at 61k particles (README,
-/// "Scenes of shapes, and 3D"); and the process's own.
+/// 6.5 and 8.9 kB measured on the 3D hydrostatic tank (61k particles) and
+/// the MARIN dam break (72k) (README, "Scenes of shapes, and 3D"); and the process's own.
 fn bytes_per_particle(dim: crate::geometry::Dim) -> u64 {
     match dim {
         crate::geometry::Dim::Two => 4_000,
-        crate::geometry::Dim::Three => 8_000,
+        crate::geometry::Dim::Three => 10_000,
     }
 }
 const BASE_BYTES: u64 = 60_000_000;
