@@ -33,7 +33,7 @@ fn number(s: &serde_json::Value, key: &str) -> f64 {
 /// central, antisymmetric pair forces, which conserve angular momentum but
 /// for the forces' evaluation at the predicted positions and the free
 /// surface's truncated support, both O(l0²) at a fixed Courant number. The
-/// relative drift must fall by at least 2^1.5 from R/20 to R/40 (order 2
+/// relative drift must fall by at least 2^1.5 from R/10 to R/20 (order 2
 /// nominal; measured 3.6) and stay below 10⁻³.
 #[test]
 fn a_rotating_disc_keeps_its_angular_momentum_at_second_order() {
