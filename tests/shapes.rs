@@ -304,3 +304,41 @@ fn the_built_in_cases_as_shapes_give_their_metrics_to_the_bit() {
         );
     }
 }
+
+/// A front tracker along x is the dam break's main-body front: in the dam
+/// break as shapes, the `front_x` column equals `front_Z · a` at every step
+/// (the same particles, the same spray criterion; products differ by round-off).
+#[test]
+fn a_front_tracker_is_the_dam_breaks_front() {
+    let dir = scratch("front_tracker");
+    let out = dir.join("run");
+    let (ok, _, err) = run(mpsph()
+        .args(["run", "--quiet", "--max-steps", "80"])
+        .arg(case("shapes/dam_break.toml"))
+        .arg("--out")
+        .arg(&out));
+    assert!(ok, "{err}");
+    let text = std::fs::read_to_string(out.join("timeseries.csv")).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |n: &str| {
+        head.iter()
+            .position(|h| *h == n)
+            .unwrap_or_else(|| panic!("no column {n}"))
+    };
+    let (z, x) = (col("front_Z"), col("front_x"));
+    let mut rows = 0;
+    for l in lines {
+        let f: Vec<f64> = l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect();
+        if f[z].is_finite() {
+            assert!(
+                (f[x] - f[z] * 0.146).abs() <= 4.0 * f64::EPSILON * f[x],
+                "{} against {}",
+                f[x],
+                f[z] * 0.146
+            );
+            rows += 1;
+        }
+    }
+    assert!(rows >= 80, "{rows} rows");
+}

@@ -47,6 +47,35 @@ impl BodyFront {
     }
 }
 
+/// Which particles of `s` belong to the main body of water: fluid with at
+/// least [`BODY_NEIGHBOURS`] fluid neighbours within `SPRAY_RADIUS · l0`
+/// (false for walls and spray). `cells` as for [`body_front`].
+pub fn main_body(
+    s: &Particles,
+    l0: f64,
+    cells: &mut CellList,
+    scratch: &mut (Vec<Vec3>, Vec<Pair>),
+    out: &mut Vec<bool>,
+) {
+    let (x, pairs) = scratch;
+    let fluid: Vec<usize> = (0..s.len()).filter(|&i| s.kind[i] == Kind::Fluid).collect();
+    x.clear();
+    x.extend(fluid.iter().map(|&i| s.x[i]));
+    let mut count = vec![0u32; x.len()];
+    if cells.pairs(x, pairs).is_ok() {
+        let r = SPRAY_RADIUS * l0;
+        for p in pairs.iter().filter(|p| p.r < r) {
+            count[p.i as usize] += 1;
+            count[p.j as usize] += 1;
+        }
+    }
+    out.clear();
+    out.resize(s.len(), false);
+    for (k, &i) in fluid.iter().enumerate() {
+        out[i] = count[k] >= BODY_NEIGHBOURS;
+    }
+}
+
 /// Front and spray of the fluid in `s` (see the module documentation).
 /// `cells` is a cell list of radius `SPRAY_RADIUS · l0` over the case's domain.
 pub fn body_front(s: &Particles, l0: f64, cells: &mut CellList, scratch: &mut (Vec<Vec3>, Vec<Pair>)) -> BodyFront {

@@ -5,7 +5,7 @@
 use crate::geometry::Vec3;
 use crate::particles::{Kind, Particles};
 use crate::plot::{line_plot, Series};
-use crate::scene::config::{Gauge, Probe, Reference};
+use crate::scene::config::{Front, Gauge, Probe, Reference};
 use std::path::{Path, PathBuf};
 
 /// A signal sampled at increasing times.
@@ -111,6 +111,8 @@ enum Reads {
     /// Fluid volume near the vertical line at `at` (a smooth weight of
     /// horizontal radius `r`) over the weight's cross-section.
     Gauge { at: Vec3, r: f64 },
+    /// The main body's furthest particle along `axis`, `sign` = ±1, ± l0/2.
+    Front { axis: usize, sign: f64 },
 }
 
 /// One measurement, its series and its reference.
@@ -130,10 +132,13 @@ pub fn reference_path(r: &Reference) -> PathBuf {
 impl Measurement {
     fn with_reference(name: &str, reads: Reads, reference: &Option<Reference>) -> anyhow::Result<Measurement> {
         let reference = match reference {
-            Some(r) => Some((
-                r.clone(),
-                load_reference(&reference_path(r), &r.column).map_err(anyhow::Error::msg)?,
-            )),
+            Some(r) => {
+                let mut sig = load_reference(&reference_path(r), &r.column).map_err(anyhow::Error::msg)?;
+                let (ts, vs) = (r.time_scale.unwrap_or(1.0), r.value_scale.unwrap_or(1.0));
+                sig.t.iter_mut().for_each(|t| *t *= ts);
+                sig.v.iter_mut().for_each(|v| *v *= vs);
+                Some((r.clone(), sig))
+            }
             None => None,
         };
         Ok(Measurement {
@@ -152,9 +157,34 @@ impl Measurement {
         Self::with_reference(&g.name, Reads::Gauge { at, r: g.radius * l0 }, &g.reference)
     }
 
-    /// The measurement on `s` in `d` dimensions.
-    pub fn value(&self, s: &Particles, d: usize, l0: f64) -> f64 {
+    pub fn front(f: &Front) -> anyhow::Result<Measurement> {
+        let reads = Reads::Front {
+            axis: f.axis.index(),
+            sign: if f.backward { -1.0 } else { 1.0 },
+        };
+        Self::with_reference(&f.name, reads, &f.reference)
+    }
+
+    /// Whether the measurement needs the main body of water (a front).
+    pub fn needs_body(&self) -> bool {
+        matches!(self.reads, Reads::Front { .. })
+    }
+
+    /// The measurement on `s` in `d` dimensions; `body` flags the main
+    /// body's particles (fronts only).
+    pub fn value(&self, s: &Particles, d: usize, l0: f64, body: &[bool]) -> f64 {
         match &self.reads {
+            Reads::Front { axis, sign } => {
+                let far = (0..s.len())
+                    .filter(|&i| body.get(i).copied().unwrap_or(false))
+                    .map(|i| sign * s.x[i][*axis])
+                    .fold(f64::NEG_INFINITY, f64::max);
+                if far.is_finite() {
+                    sign * (far + 0.5 * l0)
+                } else {
+                    f64::NAN
+                }
+            }
             Reads::Probe { at, r } => {
                 let (mut sum, mut n) = (0.0, 0usize);
                 for i in 0..s.len() {
@@ -198,13 +228,18 @@ impl Measurement {
         }
     }
 
-    pub fn sample(&mut self, t: f64, s: &Particles, d: usize, l0: f64) {
+    pub fn sample(&mut self, t: f64, s: &Particles, d: usize, l0: f64, body: &[bool]) {
         if self.series.t.last().is_some_and(|&last| t <= last) {
             return;
         }
-        let v = self.value(s, d, l0);
+        let v = self.value(s, d, l0, body);
         self.series.t.push(t);
         self.series.v.push(v);
+    }
+
+    /// The last sampled value.
+    pub fn last(&self) -> f64 {
+        self.series.v.last().copied().unwrap_or(f64::NAN)
     }
 
     /// The summary's fields: the largest and last values and, against a
@@ -289,8 +324,13 @@ impl Measurement {
         Ok(Some(path))
     }
 
-    pub fn is_gauge(&self) -> bool {
-        matches!(self.reads, Reads::Gauge { .. })
+    /// The axis label of its plot.
+    pub fn unit(&self) -> &'static str {
+        match self.reads {
+            Reads::Probe { .. } => "p [Pa]",
+            Reads::Gauge { .. } => "water height [m]",
+            Reads::Front { .. } => "front [m]",
+        }
     }
 }
 
@@ -340,7 +380,7 @@ mod tests {
         // 0.62 % of its integral at any offset (0.25 m lies between two
         // columns, the worst case: +0.62 %).
         let m = Measurement::gauge(&g, l0).unwrap();
-        let h = m.value(&p, 2, l0);
+        let h = m.value(&p, 2, l0, &[]);
         assert!((h / 0.2 - 1.0).abs() < 0.0065, "{h}");
     }
 }

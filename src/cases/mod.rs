@@ -61,7 +61,7 @@ pub fn metrics_for(scene: &Scene, setup: &Setup) -> anyhow::Result<Box<dyn CaseM
         Case::Poiseuille(c) => Box::new(poiseuille::Metrics::new(c.body_force, nu, c.width, l0)),
         Case::ClosedTank(c) => Box::new(closed_tank::Metrics::new(rho, g, c.height)),
         Case::Shapes(c) => {
-            let own = shapes::Metrics::new(c, rho, l0)?;
+            let own = shapes::Metrics::new(c, rho, l0, &setup.domain)?;
             match c.reference.as_ref() {
                 Some(r) => {
                     let mut known = scene.clone();
@@ -83,9 +83,13 @@ impl CaseMetrics for Both {
         self.1.sample(t, state);
     }
     fn summary(&self, t: f64, state: &Particles) -> serde_json::Value {
+        // The known case's fields win: a measurement named like one of them
+        // cannot replace the reference's error.
         let mut a = self.0.summary(t, state);
-        if let (Some(a), serde_json::Value::Object(mut b)) = (a.as_object_mut(), self.1.summary(t, state)) {
-            a.append(&mut b);
+        if let (Some(a), serde_json::Value::Object(b)) = (a.as_object_mut(), self.1.summary(t, state)) {
+            for (k, v) in b {
+                a.entry(k).or_insert(v);
+            }
         }
         a
     }

@@ -18,8 +18,12 @@ pub struct Metrics {
     mass: f64,
     l0: f64,
     start: Option<Integrals>,
-    /// The scene's probes and gauges.
+    /// The scene's probes, gauges and fronts.
     measures: Vec<Measurement>,
+    /// The main body's flags (for fronts), with the cell list and scratch that find them.
+    body: Vec<bool>,
+    cells: Option<crate::neighbours::CellList>,
+    scratch: (Vec<Vec3>, Vec<crate::neighbours::Pair>),
 }
 
 /// The fluid's integrals at one time.
@@ -35,7 +39,12 @@ pub struct Integrals {
 }
 
 impl Metrics {
-    pub fn new(c: &crate::scene::Shapes, rho: f64, l0: f64) -> anyhow::Result<Metrics> {
+    pub fn new(
+        c: &crate::scene::Shapes,
+        rho: f64,
+        l0: f64,
+        domain: &crate::geometry::Domain,
+    ) -> anyhow::Result<Metrics> {
         let d = c.dimension;
         let mut measures = Vec::new();
         for p in &c.probe {
@@ -44,12 +53,26 @@ impl Metrics {
         for g in &c.gauge {
             measures.push(Measurement::gauge(g, l0)?);
         }
+        for f in &c.front {
+            measures.push(Measurement::front(f)?);
+        }
+        let cells = if measures.iter().any(|m| m.needs_body()) {
+            Some(crate::neighbours::CellList::new(
+                domain,
+                super::dam_break::SPRAY_RADIUS * l0,
+            )?)
+        } else {
+            None
+        };
         Ok(Metrics {
             d,
             mass: rho * l0.powi(d as i32),
             l0,
             start: None,
             measures,
+            body: Vec::new(),
+            cells,
+            scratch: (Vec::new(), Vec::new()),
         })
     }
 
@@ -96,8 +119,11 @@ impl CaseMetrics for Metrics {
         if self.start.is_none() {
             self.start = Some(self.integrals(s));
         }
+        if let Some(cells) = self.cells.as_mut() {
+            super::dam_break::main_body(s, self.l0, cells, &mut self.scratch, &mut self.body);
+        }
         for m in &mut self.measures {
-            m.sample(t, s, self.d, self.l0);
+            m.sample(t, s, self.d, self.l0, &self.body);
         }
     }
     fn summary(&self, _t: f64, s: &Particles) -> serde_json::Value {
@@ -137,8 +163,7 @@ impl CaseMetrics for Metrics {
     fn plots(&self, dir: &std::path::Path) -> anyhow::Result<Vec<std::path::PathBuf>> {
         let mut out = Vec::new();
         for m in &self.measures {
-            let unit = if m.is_gauge() { "water height [m]" } else { "p [Pa]" };
-            out.extend(m.plot(dir, unit)?);
+            out.extend(m.plot(dir, m.unit())?);
         }
         Ok(out)
     }
@@ -170,7 +195,7 @@ impl CaseMetrics for Metrics {
             r.push(i.extent.z);
         }
         r.push(i.moment_volume);
-        r.extend(self.measures.iter().map(|m| m.value(s, self.d, self.l0)));
+        r.extend(self.measures.iter().map(|m| m.last()));
         r
     }
 }

@@ -115,6 +115,9 @@ pub struct Shapes {
     /// Water-height gauges: vertical lines through the fluid.
     #[serde(default)]
     pub gauge: Vec<Gauge>,
+    /// Front trackers: how far the main body of water reaches along an axis.
+    #[serde(default)]
+    pub front: Vec<Front>,
     /// A reference the code knows, by the name and parameters of a built-in
     /// case (`kind = "dam_break"`, `"taylor_green"`, …): its error metrics
     /// come first in the summary, as that case's would.
@@ -156,6 +159,21 @@ pub struct Gauge {
     pub reference: Option<Reference>,
 }
 
+/// The front of the main body of water along `axis`: the furthest fluid
+/// particle with at least 4 fluid neighbours within 2.1 l0 (spray left out,
+/// as the dam break's front), plus l0/2; `backward` tracks the smallest
+/// coordinate instead (minus l0/2).
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Front {
+    pub name: String,
+    pub axis: Axis,
+    #[serde(default)]
+    pub backward: bool,
+    #[serde(default)]
+    pub reference: Option<Reference>,
+}
+
 /// A measured signal to compare with: a CSV file (`#` lines are comments,
 /// then a header; the first column is time in s), relative to the scene file.
 #[derive(Clone, Debug, Deserialize, Serialize)]
@@ -175,6 +193,13 @@ pub struct Reference {
     /// A window [s] whose mean is the plateau (run and reference alike).
     #[serde(default)]
     pub plateau: Option<[f64; 2]>,
+    /// The reference's times are multiplied by this (a dimensionless
+    /// reference, `T = t √(2g/a)`, takes `1/√(2g/a)`).
+    #[serde(default)]
+    pub time_scale: Option<f64>,
+    /// The reference's values are multiplied by this.
+    #[serde(default)]
+    pub value_scale: Option<f64>,
 }
 
 /// A box tank's inside and the faces without a wall.

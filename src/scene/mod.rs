@@ -84,7 +84,8 @@ impl Scene {
                 .probe
                 .iter_mut()
                 .filter_map(|p| p.reference.as_mut())
-                .chain(c.gauge.iter_mut().filter_map(|g| g.reference.as_mut()));
+                .chain(c.gauge.iter_mut().filter_map(|g| g.reference.as_mut()))
+                .chain(c.front.iter_mut().filter_map(|f| f.reference.as_mut()));
             for r in refs {
                 if Path::new(&r.file).is_relative() {
                     r.file = dir.join(&r.file).display().to_string();
@@ -615,7 +616,13 @@ impl Scene {
                     g.radius,
                     &g.reference,
                 )
-            }));
+            }))
+            .chain(
+                c.front
+                    .iter()
+                    .enumerate()
+                    .map(|(i, f)| (format!("case.front[{i}]"), &f.name, &NO_POINT, 0, 1.0, &f.reference)),
+            );
         for (key, name, at, n, radius, reference) in measures {
             if name.is_empty() || !name.chars().all(|ch| ch.is_ascii_alphanumeric() || ch == '_') {
                 return Err(err(
@@ -654,12 +661,23 @@ impl Scene {
                         }
                     }
                 }
-                if let Some(v) = r.scale.filter(|v| !(v.is_finite() && *v > 0.0)) {
-                    return Err(err(
-                        format!("{key}.reference.scale"),
-                        format!("= {v}: must be positive"),
-                    ));
+                for (k, v) in [
+                    ("scale", r.scale),
+                    ("time_scale", r.time_scale),
+                    ("value_scale", r.value_scale),
+                ] {
+                    if let Some(v) = v.filter(|v| !(v.is_finite() && *v > 0.0)) {
+                        return Err(err(format!("{key}.reference.{k}"), format!("= {v}: must be positive")));
+                    }
                 }
+            }
+        }
+        for (i, f) in c.front.iter().enumerate() {
+            if f.axis.index() >= d {
+                return Err(err(
+                    format!("case.front[{i}].axis"),
+                    format!("{:?}: not an axis of a {d}D scene", f.axis),
+                ));
             }
         }
         if let Some(r) = c.reference.as_ref() {
@@ -686,6 +704,9 @@ impl Scene {
         Ok(())
     }
 }
+
+/// The point of a measurement that has none (a front).
+static NO_POINT: Vec<f64> = Vec::new();
 
 fn positive_or(file: &str, key: &str, v: f64) -> Result<(), SceneError> {
     if v.is_finite() && v > 0.0 {
