@@ -342,3 +342,24 @@ fn a_front_tracker_is_the_dam_breaks_front() {
     }
     assert!(rows >= 80, "{rows} rows");
 }
+
+/// What is built for 2D only is refused in 3D by name: LSMPS, and a known
+/// reference whose metrics read y as the vertical.
+#[test]
+fn three_d_refuses_what_is_two_d_only() {
+    let tank = include_str!("../cases/hydrostatic_3d.toml");
+    let lsmps = tank.replacen(
+        "normalisation = \"integral\"",
+        "normalisation = \"integral\"\ngradient_correction = \"lsmps\"",
+        1,
+    );
+    let e = mpsph::scene::Scene::parse("t.toml", &lsmps).unwrap_err().to_string();
+    assert!(e.contains("method.gradient_correction") && e.contains("2D"), "{e}");
+    let slab = include_str!("../cases/shapes/dam_break_3d.toml").replacen(
+        "[[case.fluid]]",
+        "reference = { kind = \"dam_break\", column_width = 0.146, column_height = 0.292, tank_width = 0.584, tank_height = 0.4, wall_layers = 4 }\n\n[[case.fluid]]",
+        1,
+    );
+    let e = mpsph::scene::Scene::parse("s.toml", &slab).unwrap_err().to_string();
+    assert!(e.contains("case.reference.kind") && e.contains("2D"), "{e}");
+}

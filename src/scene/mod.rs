@@ -206,6 +206,12 @@ impl Scene {
                     .map_err(|e| err("method.kernel", e.to_string()))?;
             }
         }
+        if self.gradient_correction() == GradientCorrection::Lsmps && self.dim() == crate::geometry::Dim::Three {
+            return Err(err(
+                "method.gradient_correction",
+                "= \"lsmps\": the least squares are built in 2D; in 3D use \"renormalised\"".into(),
+            ));
+        }
         let p = &self.pressure;
         within("pressure.relaxation", p.relaxation, 0.0, 1.0, true)?;
         within("pressure.mixed_weight", p.mixed_weight, 0.0, 1.0, false)?;
@@ -685,6 +691,18 @@ impl Scene {
                 return Err(err(
                     "case.reference.kind".into(),
                     "a reference is a built-in case, not shapes".into(),
+                ));
+            }
+            // The references' metrics read y as the vertical; only the
+            // hydrostatic one knows 3D, and its dimension must be the scene's.
+            let ref_d = match r {
+                Case::Hydrostatic(h) => h.dimension,
+                _ => 2,
+            };
+            if ref_d != d {
+                return Err(err(
+                    "case.reference.kind".into(),
+                    format!("this reference's metrics are {ref_d}D and the scene is {d}D (`dimension` of the reference, where it has one)"),
                 ));
             }
             let mut known = self.clone();
