@@ -240,7 +240,8 @@ fn gauges_and_probes_read_a_tank_at_rest_against_a_reference() {
          initial_pressure = \"hydrostatic\"\n\
          [[case.fluid]]\nshape = \"box\"\nlo = [0.0, 0.0]\nhi = [0.4, 0.2]\n\
          [[case.gauge]]\nname = \"h\"\nat = [0.2]\nreference = {{ file = \"depth.csv\", column = \"h_m\", scale = 0.2 }}\n\
-         [[case.probe]]\nname = \"p\"\nat = [0.2, 0.05]\nreference = {{ file = \"depth.csv\", column = \"p_Pa\", plateau = [0.1, 0.2] }}\n\n{}",
+         [[case.probe]]\nname = \"p\"\nat = [0.2, 0.05]\nreference = {{ file = \"depth.csv\", column = \"p_Pa\", plateau = [0.1, 0.2] }}\n\
+         [[case.probe]]\nname = \"pk\"\nat = [0.2, 0.1]\nradius = 3.0\nmethod = \"kernel\"\n\n{}",
         hydro[..a].replace("spacing = 0.0025", "# spacing"),
         hydro[b..].replace("end = 1.0", "end = 0.2"),
     );
@@ -263,6 +264,11 @@ fn gauges_and_probes_read_a_tank_at_rest_against_a_reference() {
     let exact = 1000.0 * 9.81 * (0.2 - 0.005 - 0.05);
     assert!((p / exact - 1.0).abs() < 0.01, "probe {p} against {exact}");
     assert!(number(&s, "p_plateau_reference") == 1422.45);
+    // Eq. (37) inside the fluid, its support whole: the kernel's lattice sum
+    // (within 0.7 % at 3 l0) times the linear field, exact for a symmetric kernel.
+    let pk = number(&s, "pk_end");
+    let exact = 1000.0 * 9.81 * (0.2 - 0.005 - 0.1);
+    assert!((pk / exact - 1.0).abs() < 0.01, "kernel probe {pk} against {exact}");
     assert!(out.join("h.png").exists() && out.join("p.png").exists());
 }
 

@@ -108,6 +108,8 @@ pub fn load_reference(path: &Path, column: &str) -> Result<Signal, String> {
 enum Reads {
     /// Mean pressure of the fluid and wall particles within `r` of `at`.
     Probe { at: Vec3, r: f64 },
+    /// Eq. (37): `Σ l0^d P_b W(|x_b − at|; r)` over the fluid, Wendland C2.
+    Kernel { at: Vec3, r: f64 },
     /// Fluid volume near the vertical line at `at` (a smooth weight of
     /// horizontal radius `r`) over the weight's cross-section.
     Gauge { at: Vec3, r: f64 },
@@ -150,7 +152,12 @@ impl Measurement {
     }
     pub fn probe(p: &Probe, l0: f64) -> anyhow::Result<Measurement> {
         let at = crate::scene::shapes::point(&p.at);
-        Self::with_reference(&p.name, Reads::Probe { at, r: p.radius * l0 }, &p.reference)
+        let r = p.radius * l0;
+        let reads = match p.method {
+            crate::scene::config::ProbeMethod::Patch => Reads::Probe { at, r },
+            crate::scene::config::ProbeMethod::Kernel => Reads::Kernel { at, r },
+        };
+        Self::with_reference(&p.name, reads, &p.reference)
     }
     pub fn gauge(g: &Gauge, l0: f64) -> anyhow::Result<Measurement> {
         let at = crate::scene::shapes::point(&g.at);
@@ -198,6 +205,26 @@ impl Measurement {
                 } else {
                     sum / n as f64
                 }
+            }
+            Reads::Kernel { at, r } => {
+                // Wendland C2: α (1 − q)⁴ (1 + 4q), α = 7/(π r²) in 2D, 21/(2π r³) in 3D.
+                let alpha = if d == 2 {
+                    7.0 / (std::f64::consts::PI * r * r)
+                } else {
+                    21.0 / (2.0 * std::f64::consts::PI * r * r * r)
+                };
+                (0..s.len())
+                    .filter(|&i| s.kind[i] == Kind::Fluid)
+                    .map(|i| {
+                        let q = (0..d).map(|k| (s.x[i][k] - at[k]).powi(2)).sum::<f64>().sqrt() / r;
+                        if q < 1.0 {
+                            alpha * (1.0 - q).powi(4) * (1.0 + 4.0 * q) * s.p[i]
+                        } else {
+                            0.0
+                        }
+                    })
+                    .sum::<f64>()
+                    * l0.powi(d as i32)
             }
             Reads::Gauge { at, r } => {
                 // h = l0^d Σ w(ρ_i) / ∫ w over the horizontal section, ρ_i the
@@ -327,7 +354,7 @@ impl Measurement {
     /// The axis label of its plot.
     pub fn unit(&self) -> &'static str {
         match self.reads {
-            Reads::Probe { .. } => "p [Pa]",
+            Reads::Probe { .. } | Reads::Kernel { .. } => "p [Pa]",
             Reads::Gauge { .. } => "water height [m]",
             Reads::Front { .. } => "front [m]",
         }

@@ -134,11 +134,27 @@ pub struct Probe {
     /// The column's name in the time series and the summary.
     pub name: String,
     pub at: Vec<f64>,
-    /// In units of `l0`.
+    /// In units of `l0`: the patch's radius, or the kernel's support.
     #[serde(default = "two_f64")]
     pub radius: f64,
     #[serde(default)]
+    pub method: ProbeMethod,
+    #[serde(default)]
     pub reference: Option<Reference>,
+}
+
+/// How a probe reads the pressure at its point.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum ProbeMethod {
+    /// The mean over the fluid and wall particles within the radius.
+    #[default]
+    Patch,
+    /// The paper's eq. (37), `⟨P⟩ = Σ_b (m/ρ_b) P_b W(x_b − x)` over the
+    /// fluid, with the Wendland C2 kernel of support `radius · l0` and
+    /// `m/ρ_b = l0^d`: unnormalised, so it reads low where the support
+    /// is cut by a wall or the free surface.
+    Kernel,
 }
 
 /// The water height over the floor at a horizontal position: the fluid
