@@ -79,22 +79,15 @@ pub fn main_body(
 /// Front and spray of the fluid in `s` (see the module documentation).
 /// `cells` is a cell list of radius `SPRAY_RADIUS · l0` over the case's domain.
 pub fn body_front(s: &Particles, l0: f64, cells: &mut CellList, scratch: &mut (Vec<Vec3>, Vec<Pair>)) -> BodyFront {
-    let (x, pairs) = scratch;
-    x.clear();
-    x.extend((0..s.len()).filter(|&i| s.kind[i] == Kind::Fluid).map(|i| s.x[i]));
-    let mut count = vec![0u32; x.len()];
-    if cells.pairs(x, pairs).is_ok() {
-        let r = SPRAY_RADIUS * l0;
-        for p in pairs.iter().filter(|p| p.r < r) {
-            count[p.i as usize] += 1;
-            count[p.j as usize] += 1;
-        }
-    }
+    let mut body = Vec::new();
+    main_body(s, l0, cells, scratch, &mut body);
     let mut front = f64::NEG_INFINITY;
     let mut height = 0.0f64;
-    let mut spray = 0;
-    for (p, &c) in x.iter().zip(&count) {
-        if c >= BODY_NEIGHBOURS {
+    let (mut spray, mut fluid) = (0, 0);
+    for i in (0..s.len()).filter(|&i| s.kind[i] == Kind::Fluid) {
+        fluid += 1;
+        let p = s.x[i];
+        if body[i] {
             front = front.max(p.x);
             if p.x < 2.0 * l0 {
                 height = height.max(p.y);
@@ -106,7 +99,7 @@ pub fn body_front(s: &Particles, l0: f64, cells: &mut CellList, scratch: &mut (V
     BodyFront {
         front: front + 0.5 * l0,
         spray,
-        fluid: x.len(),
+        fluid,
         height: height + 0.5 * l0,
     }
 }
@@ -173,20 +166,7 @@ impl Metrics {
     /// fluid and wall particles within `2 l0` of the point `(tank, y)` (a
     /// sensor-sized patch: single particle pressures are noisy).
     fn probe(&self, s: &Particles, y: f64) -> f64 {
-        let (mut sum, mut n) = (0.0, 0usize);
-        for i in 0..s.len() {
-            let x = s.x[i];
-            let r = ((x.x - self.tank).powi(2) + (x.y - y).powi(2)).sqrt();
-            if s.kind[i] != Kind::Dummy && r < 2.0 * self.l0 {
-                sum += s.p[i];
-                n += 1;
-            }
-        }
-        if n == 0 {
-            f64::NAN
-        } else {
-            sum / n as f64
-        }
+        super::measure::patch_mean(s, &Vec3::new(self.tank, y, 0.0), 2.0 * self.l0, 2)
     }
 
     fn probe_row(&self, t: f64, s: &Particles) -> Vec<(f64, f64)> {

@@ -103,6 +103,24 @@ pub fn load_reference(path: &Path, column: &str) -> Result<Signal, String> {
     Ok(s)
 }
 
+/// The mean pressure of the fluid and wall particles within `r` of `at`
+/// (a sensor-sized patch: single particle pressures are noisy); NaN when
+/// there are none.
+pub fn patch_mean(s: &Particles, at: &Vec3, r: f64, d: usize) -> f64 {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for i in 0..s.len() {
+        if s.kind[i] != Kind::Dummy && (0..d).map(|k| (s.x[i][k] - at[k]).powi(2)).sum::<f64>().sqrt() < r {
+            sum += s.p[i];
+            n += 1;
+        }
+    }
+    if n == 0 {
+        f64::NAN
+    } else {
+        sum / n as f64
+    }
+}
+
 /// What a measurement reads from the particles.
 #[derive(Clone, Debug)]
 enum Reads {
@@ -192,20 +210,7 @@ impl Measurement {
                     f64::NAN
                 }
             }
-            Reads::Probe { at, r } => {
-                let (mut sum, mut n) = (0.0, 0usize);
-                for i in 0..s.len() {
-                    if s.kind[i] != Kind::Dummy && (0..d).map(|k| (s.x[i][k] - at[k]).powi(2)).sum::<f64>() < r * r {
-                        sum += s.p[i];
-                        n += 1;
-                    }
-                }
-                if n == 0 {
-                    f64::NAN
-                } else {
-                    sum / n as f64
-                }
-            }
+            Reads::Probe { at, r } => patch_mean(s, at, *r, d),
             Reads::Kernel { at, r } => {
                 // Wendland C2: α (1 − q)⁴ (1 + 4q), α = 7/(π r²) in 2D, 21/(2π r³) in 3D.
                 let alpha = if d == 2 {

@@ -488,29 +488,20 @@ impl Geometry {
     /// no lattice site, fluid outside the container or inside a wall, an empty solid.
     pub fn check(&self) -> Result<(), (String, String)> {
         let (d, l0) = (self.d, self.l0);
-        for (i, s) in self.fluid.iter().enumerate() {
-            let (lo, hi) = s.bounds(d);
-            let mut n = 0u64;
-            self.sites(&lo, &hi, |x| n += u64::from(s.distance(&x, d) <= 0.0));
-            if n == 0 {
-                return Err((
-                    format!("case.fluid[{i}]"),
-                    format!(
-                        "this {} holds no lattice site of spacing {l0} m (smaller than a spacing, or between sites)",
-                        s.name()
-                    ),
-                ));
-            }
-        }
-        for (i, s) in self.solid.iter().enumerate() {
-            let (lo, hi) = s.bounds(d);
-            let mut n = 0u64;
-            self.sites(&lo, &hi, |x| n += u64::from(s.distance(&x, d) <= 0.0));
-            if n == 0 {
-                return Err((
-                    format!("case.solid[{i}]"),
-                    format!("this {} holds no lattice site of spacing {l0} m", s.name()),
-                ));
+        for (group, shapes) in [("case.fluid", &self.fluid), ("case.solid", &self.solid)] {
+            for (i, s) in shapes.iter().enumerate() {
+                let (lo, hi) = s.bounds(d);
+                let mut n = 0u64;
+                self.sites(&lo, &hi, |x| n += u64::from(s.distance(&x, d) <= 0.0));
+                if n == 0 {
+                    return Err((
+                        format!("{group}[{i}]"),
+                        format!(
+                            "this {} holds no lattice site of spacing {l0} m (smaller than a spacing, or between sites)",
+                            s.name()
+                        ),
+                    ));
+                }
             }
         }
         let mut bad: Option<(String, String)> = None;
