@@ -11,17 +11,27 @@ fn case(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("cases").join(name)
 }
 
-/// Runs `scene` with its spacing overridden; returns the summary.
-fn summary(test: &str, scene: &Path, spacing: f64) -> serde_json::Value {
-    let dir = scratch(&format!("{test}_{spacing}"));
-    let out = dir.join("run");
+/// Runs `scene` with `args` into a fresh folder for `test`; returns the output folder.
+fn run_scene(test: &str, scene: &Path, args: &[&str]) -> PathBuf {
+    let out = scratch(test).join("run");
     let (ok, _, err) = run(mpsph()
-        .args(["run", "--quiet", "--threads", "1", "--spacing"])
-        .arg(spacing.to_string())
+        .args(["run", "--quiet"])
+        .args(args)
         .arg(scene)
         .arg("--out")
         .arg(&out));
     assert!(ok, "{}: {err}", scene.display());
+    out
+}
+
+/// Runs `scene` with its spacing overridden; returns the summary.
+fn summary(test: &str, scene: &Path, spacing: f64) -> serde_json::Value {
+    let l0 = spacing.to_string();
+    let out = run_scene(
+        &format!("{test}_{spacing}"),
+        scene,
+        &["--threads", "1", "--spacing", &l0],
+    );
     read_json(&out.join("summary.json"))
 }
 
@@ -74,14 +84,7 @@ fn a_strained_drop_keeps_its_area_at_first_order() {
 /// accounts for l0/(2H) = 1.25 % at H/40, and the gradient ρ g to 10⁻³.
 #[test]
 fn a_3d_tank_at_rest_is_hydrostatic() {
-    let dir = scratch("hydrostatic_3d");
-    let out = dir.join("run");
-    let (ok, _, err) = run(mpsph()
-        .args(["run", "--quiet", "--end", "0.25"])
-        .arg(case("hydrostatic_3d.toml"))
-        .arg("--out")
-        .arg(&out));
-    assert!(ok, "{err}");
+    let out = run_scene("hydrostatic_3d", &case("hydrostatic_3d.toml"), &["--end", "0.25"]);
     let s = read_json(&out.join("summary.json"));
     let e = number(&s, "mean_bottom_pressure_error");
     assert!(e < 0.02, "bottom pressure error {e}");
@@ -278,18 +281,21 @@ fn gauges_and_probes_read_a_tank_at_rest_against_a_reference() {
 #[test]
 fn the_built_in_cases_as_shapes_give_their_metrics_to_the_bit() {
     for name in ["dam_break", "hydrostatic", "taylor_green", "poiseuille", "closed_tank"] {
-        let dir = scratch(&format!("as_shapes_{name}"));
-        let go = |scene: PathBuf, out: &Path| {
-            let (ok, _, err) = run(mpsph()
-                .args(["run", "--quiet", "--max-steps", "20", "--threads", "1"])
-                .arg(scene)
-                .arg("--out")
-                .arg(out));
-            assert!(ok, "{name}: {err}");
-            read_json(&out.join("summary.json"))
-        };
-        let a = go(case(&format!("{name}.toml")), &dir.join("kind"));
-        let b = go(case(&format!("shapes/{name}.toml")), &dir.join("shapes"));
+        let steps = ["--max-steps", "20", "--threads", "1"];
+        let kind = run_scene(
+            &format!("as_shapes_{name}_kind"),
+            &case(&format!("{name}.toml")),
+            &steps,
+        );
+        let shapes = run_scene(
+            &format!("as_shapes_{name}_shapes"),
+            &case(&format!("shapes/{name}.toml")),
+            &steps,
+        );
+        let (a, b) = (
+            read_json(&kind.join("summary.json")),
+            read_json(&shapes.join("summary.json")),
+        );
         let (ma, mb) = (a["metrics"].as_object().unwrap(), &b["metrics"]);
         assert!(!ma.is_empty());
         for (k, v) in ma {
@@ -304,10 +310,7 @@ fn the_built_in_cases_as_shapes_give_their_metrics_to_the_bit() {
             f.sort();
             std::fs::read(f.last().unwrap()).unwrap()
         };
-        assert!(
-            last(&dir.join("kind")) == last(&dir.join("shapes")),
-            "{name}: last frames differ"
-        );
+        assert!(last(&kind) == last(&shapes), "{name}: last frames differ");
     }
 }
 
@@ -316,14 +319,7 @@ fn the_built_in_cases_as_shapes_give_their_metrics_to_the_bit() {
 /// (the same particles, the same spray criterion; products differ by round-off).
 #[test]
 fn a_front_tracker_is_the_dam_breaks_front() {
-    let dir = scratch("front_tracker");
-    let out = dir.join("run");
-    let (ok, _, err) = run(mpsph()
-        .args(["run", "--quiet", "--max-steps", "80"])
-        .arg(case("shapes/dam_break.toml"))
-        .arg("--out")
-        .arg(&out));
-    assert!(ok, "{err}");
+    let out = run_scene("front_tracker", &case("shapes/dam_break.toml"), &["--max-steps", "80"]);
     let text = std::fs::read_to_string(out.join("timeseries.csv")).unwrap();
     let mut lines = text.lines();
     let head: Vec<&str> = lines.next().unwrap().split(',').collect();
