@@ -111,8 +111,21 @@ fn with_petsc(
     result
 }
 
+/// Started without a launcher (no `mpirun`), OpenMPI's `MPI_Init` forks an
+/// `orted` daemon for the singleton, 0.13 s of a 0.45 s start (docs/PETSC.md).
+/// An isolated singleton skips it; a user's own setting, or a launcher, wins.
+fn isolate_mpi_singleton() {
+    const LAUNCHED: [&str; 4] = ["OMPI_COMM_WORLD_SIZE", "PMIX_RANK", "PMI_RANK", "PMI_SIZE"];
+    const ISOLATED: &str = "OMPI_MCA_ess_singleton_isolated";
+    if std::env::var_os(ISOLATED).is_none() && LAUNCHED.iter().all(|v| std::env::var_os(v).is_none()) {
+        // Before any thread exists and before MPI reads its environment.
+        std::env::set_var(ISOLATED, "1");
+    }
+}
+
 fn main() -> ExitCode {
     mpsph::mark_process_start();
+    isolate_mpi_singleton();
     let cli = Cli::parse();
     let threads = cli.threads;
     let one_rank = |f: &dyn Fn() -> anyhow::Result<()>| mpsph::threads::init(threads, 1).and_then(|_| f());
