@@ -22,6 +22,7 @@ fn shipped_scenes_are_valid() {
         "dam_break",
         "hydrostatic",
         "taylor_green",
+        "taylor_green_isph",
         "poiseuille",
         "closed_tank",
         "lobovsky_h300",
@@ -39,6 +40,17 @@ fn shipped_scenes_are_valid() {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("cases/{name}.toml"));
         Scene::load(&path).unwrap_or_else(|e| panic!("{e}"));
     }
+}
+
+#[test]
+fn petsc_options_that_are_not_options_are_refused() {
+    let e = rejected("[pressure]\n", "[pressure]\npetsc_options = \"pc_type icc\"\n");
+    assert!(
+        e.contains("dam.toml") && e.contains("pressure.petsc_options") && e.contains("pc_type"),
+        "{e}"
+    );
+    let e = rejected("[pressure]\n", "[pressure]\npetsc_options = \"-pc_type icc 2\"\n");
+    assert!(e.contains("pressure.petsc_options") && e.contains("`2`"), "{e}");
 }
 
 #[test]

@@ -112,6 +112,58 @@ fn taylor_green_l1_error_near_the_readme_figure_at_one_second() {
     assert!(s["stages_run"]["viscous"].as_u64().unwrap() > 0);
 }
 
+/// The work–precision scene (README "Benchmarks", issue 10): the error of
+/// PySPH's ISPH at 100 × 100, 0.41 %, is reached at 72 × 72 (0.28–0.35 % over
+/// the shifting coefficients 1.5–2.5 and the perturbed starts measured); the
+/// test holds it to PySPH's figure. The scene names its solver
+/// (`pressure.petsc_options`); an option on the command line wins over it.
+#[test]
+fn taylor_green_isph_reaches_pysphs_error_at_72_across() {
+    let (s, _) = run_scene("tg_isph", "taylor_green_isph", &[], &[]);
+    assert_eq!(s["fluid_particles"], 5184, "the scene is 72 × 72");
+    let e = metric(&s, "l1_speed_error");
+    assert!(
+        e <= 0.0041,
+        "L1 speed error {e} at t = 0.5 above PySPH's 0.41 % at 100 × 100"
+    );
+    assert_eq!(
+        s["solver"], "cg + bjacobi",
+        "the scene's petsc_options were not used: {s}"
+    );
+    let (s, _) = run_scene(
+        "tg_isph_cli",
+        "taylor_green_isph",
+        &["--end", "0.01"],
+        &["-pc_type", "jacobi"],
+    );
+    assert_eq!(
+        s["solver"], "cg + jacobi",
+        "the command line did not win over the scene: {s}"
+    );
+}
+
+/// A scene's PETSc option that no solver reads is reported like the user's own.
+#[test]
+fn a_misspelt_scene_solver_option_is_reported() {
+    let base = std::fs::read_to_string(scene("taylor_green_isph")).unwrap();
+    let file = scratch("tg_isph_typo_scene").with_extension("toml");
+    let typo = base.replace("-sub_pc_type icc", "-sub_pc_typo icc");
+    assert_ne!(typo, base, "test setup: the scene has no -sub_pc_type");
+    std::fs::write(&file, typo).unwrap();
+    let dir = scratch("tg_isph_typo");
+    let mut c = mpsph();
+    c.arg("run")
+        .arg(&file)
+        .args(["--quiet", "--end", "0.01", "--out"])
+        .arg(&dir);
+    let (ok, out, err) = run(&mut c);
+    assert!(ok, "{out}\n{err}");
+    assert!(
+        err.contains("-sub_pc_typo icc") && err.contains("never used"),
+        "no warning: {err}"
+    );
+}
+
 #[test]
 fn dam_break_front_follows_the_experiment_to_the_far_wall() {
     // The shipped scene at l0 = a/40 to its end (README, "Free-surface flows"):

@@ -142,17 +142,33 @@ impl Session {
     /// Sets `name value` unless the user already gave `name`: a default that
     /// any command-line option overrides.
     pub fn set_default_option(&self, name: &str, value: &str) -> Result<()> {
+        if self.set_unless_given(name, Some(value))? {
+            self.defaults.borrow_mut().push(name.to_string());
+        }
+        Ok(())
+    }
+
+    /// As `set_default_option`, for an option a scene file asks for: it wins
+    /// over mpsph's defaults (set it first), loses to the user's, and is
+    /// reported at the end like theirs if no solver reads it.
+    pub fn set_scene_option(&self, name: &str, value: Option<&str>) -> Result<()> {
+        self.set_unless_given(name, value).map(|_| ())
+    }
+
+    /// Sets `name` (to `value`, or as a flag) unless it is in the database;
+    /// true when it was set.
+    fn set_unless_given(&self, name: &str, value: Option<&str>) -> Result<bool> {
         if self.has_option(name)? {
-            return Ok(());
+            return Ok(false);
         }
         let n = cstring("PetscOptionsSetValue", name)?;
-        let v = cstring("PetscOptionsSetValue", value)?;
-        // SAFETY: both strings NUL-terminated; NULL = global database.
+        let v = value.map(|v| cstring("PetscOptionsSetValue", v)).transpose()?;
+        let v_ptr = v.as_ref().map_or(std::ptr::null(), |v| v.as_ptr());
+        // SAFETY: strings NUL-terminated (value may be NULL: a flag); NULL = global database.
         check("PetscOptionsSetValue", unsafe {
-            ffi::PetscOptionsSetValue(std::ptr::null_mut(), n.as_ptr(), v.as_ptr())
+            ffi::PetscOptionsSetValue(std::ptr::null_mut(), n.as_ptr(), v_ptr)
         })?;
-        self.defaults.borrow_mut().push(name.to_string());
-        Ok(())
+        Ok(true)
     }
 
     /// Options given but never read by any PETSc object: PETSc's

@@ -639,6 +639,11 @@ pub struct Pressure {
     /// Relative tolerance of the pressure solve (`-ksp_rtol` overrides).
     #[serde(default = "rtol")]
     pub rtol: f64,
+    /// PETSc options for the pressure solve, as on the command line
+    /// (`"-pc_type bjacobi -sub_pc_type icc"`): the scene's choice of solver,
+    /// over mpsph's defaults and under any option the user gives.
+    #[serde(default)]
+    pub petsc_options: String,
     /// Where gravity enters: in the pressure (the PPE solves for `Π = P − ρ g·x`)
     /// or as a body force in the explicit stage.
     #[serde(default)]
@@ -694,6 +699,26 @@ pub enum WallRows {
     Source,
 }
 
+impl Pressure {
+    /// `petsc_options` as (name, value) pairs: a name is a token `-x…` with a
+    /// letter after the dash, its value the next token unless that is a name.
+    pub fn petsc_option_pairs(&self) -> Result<Vec<(String, Option<String>)>, String> {
+        let is_name = |t: &str| t.starts_with('-') && t[1..].starts_with(|c: char| c.is_ascii_alphabetic());
+        let mut out: Vec<(String, Option<String>)> = Vec::new();
+        for t in self.petsc_options.split_whitespace() {
+            if is_name(t) {
+                out.push((t.to_string(), None));
+            } else {
+                match out.last_mut() {
+                    Some((_, v @ None)) => *v = Some(t.to_string()),
+                    _ => return Err(format!("`{t}` is neither an option (`-name`) nor the value of one")),
+                }
+            }
+        }
+        Ok(out)
+    }
+}
+
 impl Default for Pressure {
     fn default() -> Self {
         Pressure {
@@ -704,6 +729,7 @@ impl Default for Pressure {
             gradient: Gradient::default(),
             clamp_negative: false,
             rtol: rtol(),
+            petsc_options: String::new(),
             gravity: GravityForm::default(),
             walls: WallModel::default(),
             wall_rows: WallRows::default(),

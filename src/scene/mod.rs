@@ -217,6 +217,8 @@ impl Scene {
         within("pressure.mixed_weight", p.mixed_weight, 0.0, 1.0, false)?;
         within("pressure.compressibility", p.compressibility, 0.0, 1e-3, false)?;
         within("pressure.rtol", p.rtol, 0.0, 0.1, true)?;
+        p.petsc_option_pairs()
+            .map_err(|e| err("pressure.petsc_options", format!("= {:?}: {e}", p.petsc_options)))?;
         match (&self.free_surface, self.has_free_surface()) {
             (Some(fs), true) => {
                 within("free_surface.beta", fs.beta, 0.0, 1.0, true)?;

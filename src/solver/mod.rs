@@ -216,6 +216,14 @@ impl<'s> Projection<'s> {
             lsmps: scene.gradient_correction() == GradientCorrection::Lsmps,
         };
         let symmetric = true; // uniform volumes: L_ij = L_ji, and slaved pairs are added to both rows
+                              // The scene's solver options go in before mpsph's defaults (which then skip them).
+        let scene_options = scene
+            .pressure
+            .petsc_option_pairs()
+            .map_err(|e| anyhow::anyhow!("pressure.petsc_options: {e}"))?;
+        for (name, value) in &scene_options {
+            session.set_scene_option(name, value.as_deref())?;
+        }
         let ppe = PressureSolver::new(
             session,
             symmetric,
