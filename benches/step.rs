@@ -7,7 +7,8 @@
 //! run with `cargo bench --bench step` (about three minutes here), and
 //! `RAYON_NUM_THREADS=1 cargo bench --bench step` for one core. The 3D
 //! hydrostatic tank runs first (at about 2·10⁴ and 10⁵ particles), so that
-//! its memory column is its own; `MPSPH_BENCH_FILTER=3d` runs only the
+//! its memory column is its own; the work–precision Taylor–Green scene
+//! (`taylor_green_isph.toml`: ISPH, renormalised, CG + ICC) last, at 10⁴ and 10⁵; `MPSPH_BENCH_FILTER=3d` runs only the
 //! scenes whose file name contains the text.
 
 use mpsph::petsc::Session;
@@ -36,6 +37,10 @@ fn main() {
         ("hydrostatic.toml", 0.0028, 20),
         ("hydrostatic.toml", 0.0009, 10),
         ("hydrostatic.toml", 0.00028, 3),
+        // Last: its solver options (`pressure.petsc_options`) stay in the
+        // process's options database for the cases after it.
+        ("taylor_green_isph.toml", 0.01, 20),
+        ("taylor_green_isph.toml", 1.0 / 316.0, 10),
     ];
     println!(
         "{:<18} {:>8} {:>3} {:>6} | {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} | {:>6} {:>8} {:>6} {:>8}",

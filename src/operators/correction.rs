@@ -18,18 +18,35 @@ use nalgebra::{Matrix2, Matrix3};
 /// (a particle with too few neighbours in some direction, e.g. at a free
 /// surface, keeps the plain operator). In 2D the z row and column are the identity.
 pub fn correction_matrices<C: PairCoefficients + ?Sized>(pairs: &PairList, c: &C, dim: Dim, out: &mut [Matrix3<f64>]) {
-    moment_matrices(pairs, c, out);
+    moment_matrices(pairs, c, dim, out);
     invert_moments(out, dim);
 }
 
+/// `m += a x yᵀ` on the leading `D × D` block: in 2D the rest of `x yᵀ` is
+/// zero (z = 0), so the block alone gives the same matrix for fewer operations.
+#[inline]
+fn add_outer<const D: usize>(m: &mut Matrix3<f64>, a: f64, x: &Vec3, y: &Vec3) {
+    for col in 0..D {
+        let ay = a * y[col];
+        for row in 0..D {
+            m[(row, col)] += ay * x[row];
+        }
+    }
+}
+
 /// `M_i = Σ_j G_ij (x_j − x_i)(x_j − x_i)ᵀ` (not inverted), overwriting `out`.
-pub fn moment_matrices<C: PairCoefficients + ?Sized>(pairs: &PairList, c: &C, out: &mut [Matrix3<f64>]) {
+pub fn moment_matrices<C: PairCoefficients + ?Sized>(pairs: &PairList, c: &C, dim: Dim, out: &mut [Matrix3<f64>]) {
+    fn sum<const D: usize, C: PairCoefficients + ?Sized>(pairs: &PairList, c: &C, out: &mut [Matrix3<f64>]) {
+        pairs.for_each_weighted_pair((c, Radial::Grad), out, adding(), |p, g, mi, mj| {
+            add_outer::<D>(mi, g * c.factor(p.j as usize), &p.dx, &p.dx);
+            add_outer::<D>(mj, g * c.factor(p.i as usize), &p.dx, &p.dx);
+        });
+    }
     par_for_each(out, |_, m| *m = Matrix3::zeros());
-    pairs.for_each_weighted_pair((c, Radial::Grad), out, adding(), |p, g, mi, mj| {
-        let outer = p.dx * p.dx.transpose();
-        *mi += (g * c.factor(p.j as usize)) * outer;
-        *mj += (g * c.factor(p.i as usize)) * outer;
-    });
+    match dim {
+        Dim::Two => sum::<2, C>(pairs, c, out),
+        Dim::Three => sum::<3, C>(pairs, c, out),
+    }
 }
 
 /// Replaces each `M_i` by `M_i⁻¹` (the identity where it is near singular).
@@ -109,18 +126,24 @@ pub fn corrected_gradient<C: PairCoefficients + ?Sized>(
 pub fn corrected_divergence<C: PairCoefficients + ?Sized>(
     pairs: &PairList,
     u: &[Vec3],
-    c: &C,
+    (c, dim): (&C, Dim),
     corr: &[Matrix3<f64>],
     tensor: &mut [Matrix3<f64>],
     out: &mut [f64],
 ) {
+    fn sum<const D: usize, C: PairCoefficients + ?Sized>(pairs: &PairList, u: &[Vec3], c: &C, t: &mut [Matrix3<f64>]) {
+        pairs.for_each_weighted_pair((c, Radial::Grad), t, adding(), |p, g, ti, tj| {
+            let (i, j) = (p.i as usize, p.j as usize);
+            let du = u[j] - u[i];
+            add_outer::<D>(ti, g * c.factor(j), &p.dx, &du);
+            add_outer::<D>(tj, g * c.factor(i), &p.dx, &du);
+        });
+    }
     par_for_each(tensor, |_, m| *m = Matrix3::zeros());
-    pairs.for_each_weighted_pair((c, Radial::Grad), tensor, adding(), |p, g, ti, tj| {
-        let (i, j) = (p.i as usize, p.j as usize);
-        let t = g * p.dx * (u[j] - u[i]).transpose();
-        *ti += c.factor(j) * t;
-        *tj += c.factor(i) * t;
-    });
+    match dim {
+        Dim::Two => sum::<2, C>(pairs, u, c, tensor),
+        Dim::Three => sum::<3, C>(pairs, u, c, tensor),
+    }
     let tensor = &*tensor;
     par_for_each(out, |i, o| *o = (corr[i] * tensor[i]).trace());
 }
@@ -153,7 +176,7 @@ mod tests {
         crate::operators::gradient(&pairs, &phi, &ops, &mut plain);
         let mut t = vec![Matrix3::zeros(); x.len()];
         let mut div = vec![0.0; x.len()];
-        corrected_divergence(&pairs, &u, &ops, &corr, &mut t, &mut div);
+        corrected_divergence(&pairs, &u, (&ops, dim), &corr, &mut t, &mut div);
         let interior = |p: &Vec3| (0..2).all(|k| p[k] > 4.0 * l0 && p[k] < 1.0 - 4.0 * l0);
         let (mut worst, mut worst_plain, mut worst_div) = (0.0f64, 0.0f64, 0.0f64);
         for i in (0..x.len()).filter(|&i| interior(&x[i])) {

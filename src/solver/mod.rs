@@ -216,7 +216,10 @@ impl<'s> Projection<'s> {
             lsmps: scene.gradient_correction() == GradientCorrection::Lsmps,
         };
         let symmetric = true; // uniform volumes: L_ij = L_ji, and slaved pairs are added to both rows
-                              // The scene's solver options go in before mpsph's defaults (which then skip them).
+
+        // The scene's solver options go in before mpsph's defaults (which then skip
+        // them), into the process's options database: one scene per process, as
+        // `mpsph run` is (a later solver in the same process would read them too).
         let scene_options = scene
             .pressure
             .petsc_option_pairs()
@@ -534,7 +537,14 @@ impl<'s> Projection<'s> {
         if needs_div {
             if self.stages.correction {
                 let (c, t) = (&self.corr, &mut self.tensor);
-                operators::corrected_divergence(ppairs, &state.u, self.disc.ops.as_ref(), c, t, &mut self.div);
+                operators::corrected_divergence(
+                    ppairs,
+                    &state.u,
+                    (self.disc.ops.as_ref(), self.domain.dim),
+                    c,
+                    t,
+                    &mut self.div,
+                );
                 if self.stages.lsmps {
                     let (r, a) = (&self.ls_rows, &mut self.ls_acc2);
                     lsmps::lsmps_divergence(&ppairs.pairs, &state.u, self.disc.ops.as_ref(), r, a, &mut self.div);
@@ -686,7 +696,7 @@ impl<'s> Projection<'s> {
             // that the discrete gradient of ρ g·x (M g) leaves out, (I − M̃⁻¹M) g.
             // Then a = −M̃⁻¹ ∇P/ρ + g: exact at rest and in free fall, and a lone
             // drop (M = 0) falls with g.
-            operators::moment_matrices(ppairs, ops, &mut self.tensor);
+            operators::moment_matrices(ppairs, ops, self.domain.dim, &mut self.tensor);
             mirror::add_moment(&self.images, ops, &mut self.tensor);
             let dim = self.domain.dim;
             for i in 0..n {
