@@ -113,14 +113,14 @@ fn taylor_green_l1_error_near_the_readme_figure_at_one_second() {
 }
 
 /// The work–precision scene (README "Benchmarks", issue 10): the error of
-/// PySPH's ISPH at 100 × 100, 0.41 %, is reached at 72 × 72 (0.28–0.35 % over
-/// the shifting coefficients 1.5–2.5 and the perturbed starts measured); the
+/// PySPH's ISPH at 100 × 100, 0.41 %, is reached at 68 × 68 (0.28 %; 0.19–0.38 %
+/// over the shifting coefficients 1–3 and the perturbed starts measured); the
 /// test holds it to PySPH's figure. The scene names its solver
 /// (`pressure.petsc_options`); an option on the command line wins over it.
 #[test]
-fn taylor_green_isph_reaches_pysphs_error_at_72_across() {
+fn taylor_green_isph_reaches_pysphs_error_at_68_across() {
     let (s, _) = run_scene("tg_isph", "taylor_green_isph", &[], &[]);
-    assert_eq!(s["fluid_particles"], 5184, "the scene is 72 × 72");
+    assert_eq!(s["fluid_particles"], 4624, "the scene is 68 × 68");
     let e = metric(&s, "l1_speed_error");
     assert!(
         e <= 0.0041,
