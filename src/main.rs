@@ -111,21 +111,32 @@ fn with_petsc(
     result
 }
 
-/// Started without a launcher (no `mpirun`), OpenMPI's `MPI_Init` forks an
-/// `orted` daemon for the singleton, 0.13 s of a 0.45 s start (docs/PETSC.md).
-/// An isolated singleton skips it; a user's own setting, or a launcher, wins.
-fn isolate_mpi_singleton() {
+/// Started without a launcher (no `mpirun`), the process is an MPI singleton
+/// that talks to nobody but itself, yet OpenMPI 4.1's `MPI_Init` forks an
+/// `orted` daemon for it (0.13 s) and probes UCX (0.19 s, sleeping in
+/// 125 µs steps) of a 0.43 s start (docs/PETSC.md). An isolated singleton
+/// with the `ob1` messaging layer over `self` skips both; a user's own
+/// setting of any of these, or a launcher, wins.
+fn tune_mpi_singleton() {
     const LAUNCHED: [&str; 4] = ["OMPI_COMM_WORLD_SIZE", "PMIX_RANK", "PMI_RANK", "PMI_SIZE"];
-    const ISOLATED: &str = "OMPI_MCA_ess_singleton_isolated";
-    if std::env::var_os(ISOLATED).is_none() && LAUNCHED.iter().all(|v| std::env::var_os(v).is_none()) {
-        // Before any thread exists and before MPI reads its environment.
-        std::env::set_var(ISOLATED, "1");
+    if LAUNCHED.iter().any(|v| std::env::var_os(v).is_some()) {
+        return;
+    }
+    for (name, value) in [
+        ("OMPI_MCA_ess_singleton_isolated", "1"),
+        ("OMPI_MCA_pml", "ob1"),
+        ("OMPI_MCA_btl", "self"),
+    ] {
+        if std::env::var_os(name).is_none() {
+            // Before any thread exists and before MPI reads its environment.
+            std::env::set_var(name, value);
+        }
     }
 }
 
 fn main() -> ExitCode {
     mpsph::mark_process_start();
-    isolate_mpi_singleton();
+    tune_mpi_singleton();
     let cli = Cli::parse();
     let threads = cli.threads;
     let one_rank = |f: &dyn Fn() -> anyhow::Result<()>| mpsph::threads::init(threads, 1).and_then(|_| f());
