@@ -37,11 +37,6 @@ pub struct PairList {
     strip_of: Vec<u32>,
     /// Room for the spills of `for_each_pair`, reused across calls.
     scratch: Scratch,
-    /// `[g(r), l(r)]` of every pair for the coefficients at address
-    /// `radials_of` (`cache_radials`): evaluated once a step, read by every
-    /// pair loop of those coefficients. Empty when stale.
-    radials: Vec<[f64; 2]>,
-    radials_of: usize,
 }
 
 /// Words for the spills of `for_each_pair` (any `T` up to 8-byte alignment).
@@ -91,11 +86,6 @@ impl Radial {
     }
 }
 
-/// The address that names a set of coefficients in the radial cache.
-fn address_of<C: ?Sized>(c: &C) -> usize {
-    c as *const C as *const u8 as usize
-}
-
 /// The identity and the combination of a sum, for `for_each_pair`.
 pub fn adding<T: Default + std::ops::AddAssign>() -> (T, fn(&mut T, T)) {
     (T::default(), |o, s| *o += s)
@@ -126,31 +116,6 @@ impl PairList {
         self.pairs.clear();
         self.strips.clear();
         self.strip_of.clear();
-        self.radials.clear();
-    }
-
-    /// Evaluates `g(r)` and `l(r)` of `c` on every pair once, for the pair
-    /// loops of `c` until the pairs change (issue 10: one evaluation a step,
-    /// not one per operator). The same numbers as evaluating in each loop.
-    pub fn cache_radials<C: PairCoefficients + ?Sized>(&mut self, c: &C) {
-        self.radials.resize(self.pairs.len(), [0.0; 2]);
-        self.radials
-            .par_iter_mut()
-            .zip(self.pairs.par_iter())
-            .with_min_len(8 * MIN_PARTICLES_PER_TASK)
-            .for_each(|(k, p)| *k = [c.grad_radial(p.r), c.lap_radial(p.r)]);
-        self.radials_of = address_of(c);
-    }
-
-    /// `k(r)` of pair `at` (`self.pairs[at]`) for `c`: cached when
-    /// `cache_radials(c)` ran on these pairs, else evaluated.
-    #[inline]
-    pub fn radial<C: PairCoefficients + ?Sized>(&self, at: usize, which: Radial, c: &C) -> f64 {
-        if self.radials.len() == self.pairs.len() && self.radials_of == address_of(c) {
-            self.radials[at][which as usize]
-        } else {
-            which.of(c, self.pairs[at].r)
-        }
     }
 
     /// Sets the strip bounds (first pair of each strip after the first, in
@@ -158,7 +123,6 @@ impl PairList {
     /// guarantees the property of the module comment; anything else should
     /// pass none (one strip).
     pub(crate) fn set_strips(&mut self, starts: &[usize], strip_of: Vec<u32>) {
-        self.radials.clear();
         self.strips.clear();
         self.strips.push(0);
         self.strips.extend_from_slice(starts);
@@ -181,35 +145,18 @@ impl PairList {
     }
 
     /// The pairs of `from` that `keep` accepts, in the same strips.
-    /// The pairs of `from` that `keep` accepts, in the same strips, with
-    /// their cached radial values.
     pub fn filter_from(&mut self, from: &PairList, keep: impl Fn(&Pair) -> bool) {
         self.pairs.clear();
-        let cached = from.radials.len() == from.pairs.len();
-        let mut radials = std::mem::take(&mut self.radials);
-        radials.clear();
         let mut starts = Vec::with_capacity(from.strips.len());
         for (k, r) in from.strip_ranges().enumerate() {
             if k > 0 {
                 starts.push(self.pairs.len());
             }
-            for at in r {
-                let p = &from.pairs[at];
-                if keep(p) {
-                    self.pairs.push(*p);
-                    if cached {
-                        radials.push(from.radials[at]);
-                    }
-                }
-            }
+            self.pairs.extend(from.pairs[r].iter().filter(|p| keep(p)));
         }
         let mut strip_of = std::mem::take(&mut self.strip_of);
         strip_of.clone_from(&from.strip_of);
         self.set_strips(&starts, strip_of);
-        if cached {
-            self.radials = radials;
-            self.radials_of = from.radials_of;
-        }
     }
 
     /// Keeps the pairs that `keep` accepts, in their strips.
@@ -256,19 +203,8 @@ impl PairList {
         combine: impl Fn(&mut T, T) + Sync,
         f: impl Fn(&Pair, &mut T, &mut T) + Sync,
     ) {
-        self.for_each_pair_at(out, identity, combine, |_, p, a, b| f(p, a, b));
-    }
-
-    /// As `for_each_pair`, handing `f` the pair's index in `pairs` too.
-    pub fn for_each_pair_at<T: Send + Sync + Copy>(
-        &self,
-        out: &mut [T],
-        identity: T,
-        combine: impl Fn(&mut T, T) + Sync,
-        f: impl Fn(usize, &Pair, &mut T, &mut T) + Sync,
-    ) {
         if self.strip_of.is_empty() {
-            self.for_each_pair_split_at(out, [&mut [], &mut []], f);
+            self.for_each_pair_split(out, [&mut [], &mut []], f);
             return;
         }
         let n = out.len();
@@ -293,7 +229,7 @@ impl PairList {
         // SAFETY: every slot now holds a T; T is Copy, so nothing is dropped.
         let spills = unsafe { std::slice::from_raw_parts_mut(slots.as_mut_ptr() as *mut T, 2 * n) };
         let (next, wrap) = spills.split_at_mut(n);
-        self.for_each_pair_split_at(out, [next, wrap], f);
+        self.for_each_pair_split(out, [next, wrap], f);
         let (next, wrap) = (&*next, &*wrap);
         par_for_each(out, |i, o| {
             combine(o, next[i]);
@@ -310,8 +246,8 @@ impl PairList {
         (identity, combine): (T, impl Fn(&mut T, T) + Sync),
         f: impl Fn(&Pair, f64, &mut T, &mut T) + Sync,
     ) {
-        self.for_each_pair_at(out, identity, combine, |at, p, a, b| {
-            let k = self.radial(at, which, c);
+        self.for_each_pair(out, identity, combine, |p, a, b| {
+            let k = which.of(c, p.r);
             if k != 0.0 {
                 f(p, k, a, b);
             }
@@ -325,16 +261,6 @@ impl PairList {
         out: &mut [T],
         spills: [&mut [T]; 2],
         f: impl Fn(&Pair, &mut T, &mut T) + Sync,
-    ) {
-        self.for_each_pair_split_at(out, spills, |_, p, a, b| f(p, a, b));
-    }
-
-    /// As `for_each_pair_split`, handing `f` the pair's index in `pairs` too.
-    pub fn for_each_pair_split_at<T: Send>(
-        &self,
-        out: &mut [T],
-        spills: [&mut [T]; 2],
-        f: impl Fn(usize, &Pair, &mut T, &mut T) + Sync,
     ) {
         let len = out.len();
         let [next, wrap] = spills;
@@ -351,7 +277,7 @@ impl PairList {
         ];
         let run = |k: usize, range: Range<usize>| {
             let views = &views;
-            for (at, p) in range.clone().zip(&self.pairs[range]) {
+            for p in &self.pairs[range] {
                 let (i, j) = (p.i as usize, p.j as usize);
                 assert!(i != j && i < len && j < len, "pair ({i}, {j}) of {len} particles");
                 let (ti, tj) = (self.target(k, i), self.target(k, j));
@@ -359,7 +285,7 @@ impl PairList {
                 // task writes the same element of the same array (module comment,
                 // checked by `target`).
                 let (a, b) = unsafe { (&mut *views[ti as usize].0.add(i), &mut *views[tj as usize].0.add(j)) };
-                f(at, p, a, b);
+                f(p, a, b);
             }
         };
         if self.strip_of.is_empty() {
@@ -454,61 +380,6 @@ mod tests {
                 wraps > 0,
                 periodic[dim.d() - 1],
                 "{dim:?} {periodic:?}: {wraps} wrapped"
-            );
-        }
-    }
-
-    /// Coefficients with radial functions that differ in every bit from pair to pair.
-    struct Curved(f64);
-    impl PairCoefficients for Curved {
-        fn grad_radial(&self, r: f64) -> f64 {
-            (self.0 / (r + 1e-3)).sin()
-        }
-        fn lap_radial(&self, r: f64) -> f64 {
-            (r * self.0).exp()
-        }
-        fn factor(&self, _: usize) -> f64 {
-            1.0
-        }
-        fn grad_radius(&self) -> f64 {
-            1.0
-        }
-        fn lap_radius(&self) -> f64 {
-            1.0
-        }
-    }
-
-    #[test]
-    fn cached_radials_are_the_evaluated_ones_until_the_pairs_change() {
-        let (domain, x) = random_set(Dim::Two, [true, false, false], 5_000, 4);
-        let mut cells = CellList::new(&domain, 0.05).unwrap();
-        let mut list = PairList::default();
-        cells.pair_list(&x, &mut list).unwrap();
-        let (a, b) = (Curved(0.7), Curved(1.3));
-        list.cache_radials(&a);
-        for (at, p) in list.pairs.iter().enumerate() {
-            for which in [Radial::Grad, Radial::Lap] {
-                assert_eq!(list.radial(at, which, &a).to_bits(), which.of(&a, p.r).to_bits());
-                // Other coefficients are evaluated, not read from a's cache.
-                assert_eq!(list.radial(at, which, &b).to_bits(), which.of(&b, p.r).to_bits());
-            }
-        }
-        // A filtered list keeps the cached values of its pairs.
-        let mut kept = PairList::default();
-        kept.filter_from(&list, |p| p.i % 3 != 0);
-        assert!(kept.pairs.len() < list.pairs.len());
-        assert_eq!(kept.radials.len(), kept.pairs.len());
-        for (at, p) in kept.pairs.iter().enumerate() {
-            assert_eq!(kept.radial(at, Radial::Lap, &a).to_bits(), a.lap_radial(p.r).to_bits());
-        }
-        // New pairs (the particles moved): the cache is gone, values evaluated.
-        let moved: Vec<Vec3> = x.iter().map(|p| p * 0.999).collect();
-        cells.pair_list(&moved, &mut list).unwrap();
-        assert!(list.radials.is_empty(), "a rebuilt list kept its old radials");
-        for (at, p) in list.pairs.iter().enumerate() {
-            assert_eq!(
-                list.radial(at, Radial::Grad, &a).to_bits(),
-                a.grad_radial(p.r).to_bits()
             );
         }
     }

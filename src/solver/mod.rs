@@ -388,8 +388,6 @@ impl<'s> Projection<'s> {
         }
         stages::wrap_periodic(&self.domain, &mut state.x);
         self.cells.pair_list(&state.x, &mut self.pairs)?;
-        // g(r), l(r) once a step for every operator loop (and the pressure pairs filtered below).
-        self.pairs.cache_radials(self.disc.ops.as_ref());
         self.pressure_pairs.clear();
         let kind = &state.kind;
         if self.stages.walls {

@@ -13,7 +13,7 @@
 
 use super::mirror::MirrorEntry;
 use crate::operators::PairCoefficients;
-use crate::pair_list::{as_atomic_f64, as_atomic_i32, PairList, Radial, MIN_PARTICLES_PER_TASK};
+use crate::pair_list::{as_atomic_f64, as_atomic_i32, PairList, MIN_PARTICLES_PER_TASK};
 use crate::petsc::{Ksp, KspConfig, Matrix, NullSpace, Session, SolveStats};
 use anyhow::{Context, Result};
 use rayon::prelude::*;
@@ -30,8 +30,6 @@ struct RowSums {
     diag: f64,
     known: f64,
     touches: bool,
-    /// A pair joins this unknown to a known value (whatever its `L_ij`).
-    mixed: bool,
 }
 
 /// When to rebuild the preconditioner.
@@ -192,21 +190,18 @@ impl<'s> PressureSolver<'s> {
             v.clear();
             v.resize(len, RowSums::default());
         }
-        // Entries per row, and whether any pair joins an unknown and a known value.
+        let dirichlet_pair = pairs
+            .pairs
+            .par_iter()
+            .with_min_len(8192)
+            .any(|p| (row_of[p.i as usize] >= 0) != (row_of[p.j as usize] >= 0));
         pairs.for_each_pair_split(mine, [next, wrap], |p, si: &mut RowSums, sj| {
             let (ri, rj) = (row_of[p.i as usize], row_of[p.j as usize]);
             if ri >= 0 && rj >= 0 {
                 si.count += 1;
                 sj.count += 1;
-            } else if ri >= 0 {
-                si.mixed = true;
-            } else if rj >= 0 {
-                sj.mixed = true;
             }
         });
-        let dirichlet_pair = [&*mine, &*next, &*wrap]
-            .iter()
-            .any(|part| part.par_iter().with_min_len(MIN_PARTICLES_PER_TASK).any(|s| s.mixed));
         let mut dirichlet_neighbour = dirichlet_pair;
         // An image entry (i sees the image of a) is one-sided: row i only.
         for e in mirror.iter().filter(|e| e.i != e.a) {
@@ -248,13 +243,13 @@ impl<'s> PressureSolver<'s> {
                 vals[*at as usize].store(v.to_bits(), Ordering::Relaxed);
                 *at += 1;
             };
-            pairs.for_each_pair_split_at(mine, [next, wrap], |at, p, si, sj| {
+            pairs.for_each_pair_split(mine, [next, wrap], |p, si, sj| {
                 let (i, j) = (p.i as usize, p.j as usize);
                 let (ri, rj) = (row_of[i], row_of[j]);
                 if ri < 0 && rj < 0 {
                     return;
                 }
-                let l = pairs.radial(at, Radial::Lap, ops);
+                let l = ops.lap_radial(p.r);
                 if l == 0.0 {
                     return;
                 }
