@@ -113,8 +113,8 @@ fn taylor_green_l1_error_near_the_readme_figure_at_one_second() {
 }
 
 /// The work–precision scene (README "Benchmarks", issue 10): the error of
-/// PySPH's ISPH at 100 × 100, 0.41 %, is reached at 68 × 68 (0.28 %; 0.19–0.38 %
-/// over the shifting coefficients 1–3 and the perturbed starts measured); the
+/// PySPH's ISPH at 100 × 100, 0.41 %, is reached at 68 × 68 (0.28 %; 0.18–0.33 %
+/// over the shifting coefficients 1–2.5 and the perturbed starts measured); the
 /// test holds it to PySPH's figure. The scene names its solver
 /// (`pressure.petsc_options`); an option on the command line wins over it.
 #[test]

@@ -30,6 +30,8 @@ struct RowSums {
     diag: f64,
     known: f64,
     touches: bool,
+    /// A pair joins this unknown to a known value (whatever its `L_ij`).
+    mixed: bool,
 }
 
 /// When to rebuild the preconditioner.
@@ -190,18 +192,21 @@ impl<'s> PressureSolver<'s> {
             v.clear();
             v.resize(len, RowSums::default());
         }
-        let dirichlet_pair = pairs
-            .pairs
-            .par_iter()
-            .with_min_len(8192)
-            .any(|p| (row_of[p.i as usize] >= 0) != (row_of[p.j as usize] >= 0));
+        // Entries per row, and whether any pair joins an unknown and a known value.
         pairs.for_each_pair_split(mine, [next, wrap], |p, si: &mut RowSums, sj| {
             let (ri, rj) = (row_of[p.i as usize], row_of[p.j as usize]);
             if ri >= 0 && rj >= 0 {
                 si.count += 1;
                 sj.count += 1;
+            } else if ri >= 0 {
+                si.mixed = true;
+            } else if rj >= 0 {
+                sj.mixed = true;
             }
         });
+        let dirichlet_pair = [&*mine, &*next, &*wrap]
+            .iter()
+            .any(|part| part.par_iter().with_min_len(MIN_PARTICLES_PER_TASK).any(|s| s.mixed));
         let mut dirichlet_neighbour = dirichlet_pair;
         // An image entry (i sees the image of a) is one-sided: row i only.
         for e in mirror.iter().filter(|e| e.i != e.a) {
