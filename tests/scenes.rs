@@ -140,6 +140,18 @@ fn taylor_green_isph_reaches_pysphs_error_at_68_across() {
         s["solver"], "cg + jacobi",
         "the command line did not win over the scene: {s}"
     );
+    // PETSC_OPTIONS, too, is the user's and wins.
+    let dir = scratch("tg_isph_env");
+    let mut c = mpsph();
+    c.env("PETSC_OPTIONS", "-pc_type sor")
+        .arg("run")
+        .arg(scene("taylor_green_isph"))
+        .args(["--quiet", "--end", "0.01", "--out"])
+        .arg(&dir);
+    let (ok, out, err) = run(&mut c);
+    assert!(ok, "{out}\n{err}");
+    let s = read_json(&dir.join("summary.json"));
+    assert_eq!(s["solver"], "cg + sor", "PETSC_OPTIONS did not win over the scene: {s}");
 }
 
 /// A scene's PETSc option that no solver reads is reported like the user's own.
