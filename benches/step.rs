@@ -7,7 +7,9 @@
 //! run with `cargo bench --bench step` (about three minutes here), and
 //! `RAYON_NUM_THREADS=1 cargo bench --bench step` for one core. The 3D
 //! hydrostatic tank runs first (at about 2·10⁴ and 10⁵ particles), so that
-//! its memory column is its own; the work–precision Taylor–Green scene
+//! its memory column is its own; `MPSPH_BENCH_SHUFFLE=1` puts the particles
+//! of the scenes without walls in a random order first (the cost of an order
+//! that no longer follows space); the work–precision Taylor–Green scene
 //! (`taylor_green_isph.toml`: ISPH, renormalised, CG + ICC) last, at 10⁴ and 10⁵; `MPSPH_BENCH_FILTER=3d` runs only the
 //! scenes whose file name contains the text.
 
@@ -24,10 +26,24 @@ fn scene(file: &str, spacing: f64) -> Scene {
     s
 }
 
+/// A random permutation of `0..n` (Fisher–Yates on xorshift64, fixed seed).
+fn random_order(n: usize) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..n).collect();
+    let mut r: u64 = 0x9e37_79b9_7f4a_7c15;
+    for i in (1..n).rev() {
+        r ^= r << 13;
+        r ^= r >> 7;
+        r ^= r << 17;
+        order.swap(i, (r % (i as u64 + 1)) as usize);
+    }
+    order
+}
+
 fn main() {
     let session = Session::init(&[]).expect("PETSc");
     mpsph::threads::init(None, session.size()).expect("threads");
     let filter = std::env::var("MPSPH_BENCH_FILTER").unwrap_or_default();
+    let shuffle = std::env::var_os("MPSPH_BENCH_SHUFFLE").is_some();
     let cases = [
         ("hydrostatic_3d.toml", 0.0025, 10),
         ("hydrostatic_3d.toml", 0.00125, 5),
@@ -63,6 +79,11 @@ fn main() {
         let s = scene(file, l0);
         let setup = scene::build(&s);
         let mut state = setup.particles.clone();
+        if shuffle && !setup.has_walls {
+            // The particles in a random order: what a long, mixing run drifts
+            // towards from the lattice's order (walls keep theirs: skipped).
+            state.permute(&random_order(state.len()));
+        }
         let mut p = Projection::new(&session, &s, &setup).expect("solver");
         // One untimed step first: the first AMG setup and the first neighbour
         // search are set-up costs (the hierarchy is then reused while the

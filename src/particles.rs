@@ -54,4 +54,45 @@ impl Particles {
     pub fn count(&self, kind: Kind) -> usize {
         self.kind.iter().filter(|&&k| k == kind).count()
     }
+
+    /// Reorders the particles: the new particle `k` is the old `order[k]`
+    /// (`order` a permutation of `0..len`), every field with it.
+    pub fn permute(&mut self, order: &[usize]) {
+        assert_eq!(order.len(), self.len(), "a permutation of every particle");
+        fn apply<T: Copy>(v: &mut Vec<T>, order: &[usize]) {
+            *v = order.iter().map(|&j| v[j]).collect();
+        }
+        apply(&mut self.id, order);
+        apply(&mut self.kind, order);
+        apply(&mut self.x, order);
+        apply(&mut self.u, order);
+        apply(&mut self.p, order);
+        apply(&mut self.n, order);
+        apply(&mut self.free_surface, order);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn permute_moves_every_field_with_its_particle() {
+        let mut p = Particles::default();
+        for k in 0..4 {
+            let kind = if k == 2 { Kind::Wall } else { Kind::Fluid };
+            p.push(kind, Vec3::new(k as f64, 0.0, 0.0), Vec3::new(0.0, k as f64, 0.0));
+            p.p[k] = 10.0 * k as f64;
+            p.n[k] = 0.5 * k as f64;
+        }
+        p.free_surface[3] = true;
+        p.permute(&[3, 0, 2, 1]);
+        assert_eq!(p.id, vec![3, 0, 2, 1]);
+        for (k, &id) in p.id.iter().enumerate() {
+            let f = id as f64;
+            assert_eq!((p.x[k].x, p.u[k].y, p.p[k], p.n[k]), (f, f, 10.0 * f, 0.5 * f));
+            assert_eq!(p.kind[k] == Kind::Wall, id == 2);
+            assert_eq!(p.free_surface[k], id == 3);
+        }
+    }
 }
