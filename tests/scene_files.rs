@@ -18,26 +18,9 @@ fn rejected(from: &str, to: &str) -> String {
 
 #[test]
 fn shipped_scenes_are_valid() {
-    for name in [
-        "dam_break",
-        "hydrostatic",
-        "taylor_green",
-        "taylor_green_isph",
-        "poiseuille",
-        "closed_tank",
-        "lobovsky_h300",
-        "hydrostatic_3d",
-        "shapes/dam_break",
-        "shapes/elliptical_drop",
-        "shapes/rotating_disc",
-        "shapes/dam_break_3d",
-        "marin",
-        "shapes/hydrostatic",
-        "shapes/taylor_green",
-        "shapes/poiseuille",
-        "shapes/closed_tank",
-    ] {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("cases/{name}.toml"));
+    let files = mpsph::scene::shipped_scene_files();
+    assert!(files.len() >= 17, "{files:?}");
+    for path in files {
         Scene::load(&path).unwrap_or_else(|e| panic!("{e}"));
     }
 }

@@ -358,25 +358,10 @@ mod tests {
 
     #[test]
     fn the_particle_count_is_that_of_the_built_scene() {
-        for name in [
-            "dam_break",
-            "hydrostatic",
-            "taylor_green",
-            "poiseuille",
-            "closed_tank",
-            "lobovsky_h300",
-            "hydrostatic_3d",
-            "shapes/dam_break",
-            "shapes/elliptical_drop",
-            "shapes/rotating_disc",
-            "shapes/dam_break_3d",
-            "marin",
-            "shapes/hydrostatic",
-            "shapes/taylor_green",
-            "shapes/poiseuille",
-            "shapes/closed_tank",
-        ] {
-            let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("cases/{name}.toml"));
+        let files = crate::scene::shipped_scene_files();
+        assert!(files.len() >= 17, "{files:?}");
+        for path in files {
+            let name = path.display();
             let mut s = Scene::load(&path).unwrap();
             s.spacing *= 2.0;
             if matches!(s.case, crate::scene::Case::TaylorGreen(_)) {

@@ -15,6 +15,27 @@ use std::path::Path;
 /// The built-in default scene: the dam break (`cases/dam_break.toml`).
 pub const DEFAULT_SCENE: (&str, &str) = ("cases/dam_break.toml", include_str!("../../cases/dam_break.toml"));
 
+/// Every scene file shipped in this checkout's `cases/` (its `*.toml`, and
+/// those of its subfolders), sorted: what the tests load, so that a new scene
+/// is checked without being listed anywhere.
+pub fn shipped_scene_files() -> Vec<std::path::PathBuf> {
+    fn walk(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
+        let entries = std::fs::read_dir(dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+        for entry in entries {
+            let path = entry.unwrap_or_else(|e| panic!("{}: {e}", dir.display())).path();
+            if path.is_dir() {
+                walk(&path, out);
+            } else if path.extension().is_some_and(|e| e == "toml") {
+                out.push(path);
+            }
+        }
+    }
+    let mut out = Vec::new();
+    walk(&Path::new(env!("CARGO_MANIFEST_DIR")).join("cases"), &mut out);
+    out.sort();
+    out
+}
+
 /// A scene that cannot run, naming the file, the key and what is allowed.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SceneError {
