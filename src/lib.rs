@@ -10,6 +10,7 @@ pub mod neighbours;
 pub mod operators;
 pub mod output;
 pub mod pair_list;
+pub mod parallel;
 pub mod particles;
 pub mod petsc;
 pub mod plot;

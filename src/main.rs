@@ -98,7 +98,9 @@ fn with_petsc(
     mpsph::threads::init(threads, session.size())?;
     let result = f(&session);
     if let Err(e) = &result {
-        if session.size() > 1 {
+        let together = e.downcast_ref::<mpsph::parallel::Collective>().is_some()
+            || e.downcast_ref::<commands::run::Interrupted>().is_some();
+        if session.size() > 1 && !together {
             eprintln!("error (rank {}): {e:#}", session.rank());
             session.abort(1);
         }

@@ -186,6 +186,8 @@ fn main() {
         "VecScatter(CreateToAll|Begin|End|Destroy)",
         "KSP(Create|Destroy|SetOperators|SetFromOptions|SetOptionsPrefix|GetOptionsPrefix|SetType|GetType|GetPC|SetUp|Solve|GetIterationNumber|GetResidualNorm|GetConvergedReason|SetInitialGuessNonzero|SetTolerances|GetTolerances|SetReusePreconditioner|SetNormType|Reset)",
         "PC(SetType|GetType|HYPRESetType|SetReusePreconditioner)",
+        "PetscSF(Create|Destroy|SetGraph|SetUp|BcastBegin|BcastEnd|ReduceBegin|ReduceEnd)",
+        "PetscCommBuildTwoSided",
         "MPI_Comm_rank",
         "MPI_Comm_size",
         "mpsph_.*",
@@ -226,6 +228,8 @@ fn main() {
         "PetscFileMode",
         "MatInfoType",
         "ScatterMode",
+        "PetscSFNode",
+        "PetscCopyMode",
     ] {
         b = b.allowlist_type(t);
     }

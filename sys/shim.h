@@ -12,4 +12,13 @@ int mpsph_abort(int code);
 int mpsph_allreduce_sum_f64(double *inout, int n);
 int mpsph_allreduce_max_f64(double *inout, int n);
 int mpsph_allreduce_sum_i64(long long *inout, int n);
+/* The MPI handles PetscSF calls take (macros under OpenMPI). */
+MPI_Datatype mpsph_mpi_double(void);
+MPI_Datatype mpsph_mpiu_int(void);
+MPI_Op mpsph_mpi_replace(void);
+/* n contiguous doubles as one MPI datatype, committed (free with mpsph_type_free). */
+int mpsph_type_f64_block(int n, MPI_Datatype *t);
+int mpsph_type_free(MPI_Datatype *t);
+/* PetscFree is a macro: frees what PETSc allocated for us (PetscCommBuildTwoSided). */
+int mpsph_petsc_free(void *p);
 #endif

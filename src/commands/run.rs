@@ -3,10 +3,11 @@
 use crate::cases;
 use crate::output::checkpoint::{self, Checkpoint, Counters};
 use crate::output::{Frames, OutputFolder, Progress, ProgressMode, Summary, TimeSeries, Value, SOLVER_COLUMNS};
+use crate::parallel::{self, Decomposition, Halo};
 use crate::particles::{Kind, Particles};
 use crate::petsc::{interrupt, Session};
 use crate::scene::{self, Method, MpsMethod, Scene};
-use crate::solver::{failure, Projection};
+use crate::solver::{failure, Projection, StepReport};
 use anyhow::{bail, ensure, Context, Result};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -312,13 +313,35 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
             lim.dt, lim.c
         );
     }
+    // Beyond one rank each holds the particles of its part of the domain
+    // (crate::parallel); rank 0 gathers them all for output and measurements.
+    let total = state.len();
+    let mut ranks = if session.size() > 1 {
+        ensure!(
+            !scene.fluid.implicit_viscosity,
+            "{name}: `fluid.implicit_viscosity` is not yet divided among MPI ranks: run this scene on one rank, \
+             or with explicit viscosity"
+        );
+        let (r, k) = (session.rank(), session.size());
+        // Every rank built every particle: each counts its share for the cuts.
+        let sample: Vec<_> = state.x.iter().skip(r).step_by(k).copied().collect();
+        let decomp = Decomposition::balance(session, &solver.domain, &sample)?;
+        state = parallel::owned_part(session, &decomp, &state);
+        Some(Ranks {
+            decomp,
+            width: parallel::HALO_RADII * solver.search_radius,
+            stats: RankStats::default(),
+        })
+    } else {
+        None
+    };
     let mut metrics = cases::metrics_for(&scene, &setup)?;
     // From the scene's initial state, so that a restart keeps the same limit.
     let speed_limit = scene
         .time
         .speed_limit
         .unwrap_or_else(|| failure::default_speed_limit(&setup.particles, &setup.body_force));
-    // Only rank 0 writes; every rank holds the same particles.
+    // Only rank 0 writes.
     let folder_path = output_folder(args);
     let folder = if root {
         Some(OutputFolder::create(&folder_path, args.force)?)
@@ -383,14 +406,24 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
 
     let wall0 = Instant::now();
     let setup_seconds = wall0.duration_since(t_run).as_secs_f64();
-    let view = SnapshotView::of(&state, &scene);
+    // Every particle in id order, on rank 0, when the ranks divide them.
+    let mut whole = match &ranks {
+        Some(_) => parallel::gather(session, &state, total)?.unwrap_or_default(),
+        None => Particles::default(),
+    };
+    let distributed = ranks.is_some();
+    // Measurements run where every particle is: the one rank, or rank 0.
+    let measures = root || !distributed;
+    let view = SnapshotView::of(&setup.particles, &scene);
     let mut snapshots: Vec<(String, f64)> = metrics.snapshot_times().into_iter().filter(|s| s.1 > t).collect();
-    metrics.sample(t, &state);
+    if measures {
+        metrics.sample(t, if distributed { &whole } else { &state });
+    }
     if let Some(fr) = frames.as_mut() {
-        fr.write(&state, t, step as u64)?;
+        fr.write(if distributed { &whole } else { &state }, t, step as u64)?;
     }
     let max_steps = args.max_steps.unwrap_or(usize::MAX);
-    let mut last_good = state.clone();
+    let mut last_good = if distributed { whole.clone() } else { state.clone() };
     let (mut t_good, mut step_good) = (t, step);
     let mut failure: Option<anyhow::Error> = None;
     if start.is_some() {
@@ -402,10 +435,14 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         if t + dt > scene.time.end {
             dt = scene.time.end - t;
         }
-        last_good.clone_from(&state);
+        last_good.clone_from(if distributed { &whole } else { &state });
         (t_good, step_good) = (t, step);
         let t_step = Instant::now();
-        let rep = match solver.step(&mut state, dt) {
+        let stepped = match ranks.as_mut() {
+            None => solver.step(&mut state, dt),
+            Some(rk) => step_on_ranks(session, &mut solver, rk, &mut state, dt),
+        };
+        let mut rep = match stepped {
             Ok(r) => r,
             Err(e) => {
                 failure = Some(e.context(format!("step {} (t = {:.6e} s) failed", step + 1, t + dt)));
@@ -414,26 +451,59 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         };
         t += dt;
         step += 1;
-        if args.inject_escape_after == Some(step) {
-            if let Some(i) = state.kind.iter().position(|&k| k == Kind::Fluid) {
-                state.x[i].x = solver.domain.hi.x + 1.0;
+        if let Some(rk) = ranks.as_mut() {
+            // Particles inside a wall, by id (indices are this rank's), then
+            // the new owners, and every particle on rank 0.
+            rep.inside_wall = inside_wall_ids(session, &state, &rep.inside_wall, total)?;
+            rk.stats.moved += parallel::migrate(session, &rk.decomp, &mut state)?;
+            rk.rebalance(session, &solver.domain, &mut state)?;
+            whole = parallel::gather(session, &state, total)?.unwrap_or_default();
+        }
+        let view_mut = if distributed { &mut whole } else { &mut state };
+        if measures && args.inject_escape_after == Some(step) {
+            if let Some(i) = view_mut.kind.iter().position(|&k| k == Kind::Fluid) {
+                view_mut.x[i].x = solver.domain.hi.x + 1.0;
             }
         }
-        if args.inject_nan_after == Some(step) {
-            if let Some(i) = state.kind.iter().position(|&k| k == Kind::Fluid) {
-                state.p[i] = f64::NAN;
+        if measures && args.inject_nan_after == Some(step) {
+            if let Some(i) = view_mut.kind.iter().position(|&k| k == Kind::Fluid) {
+                view_mut.p[i] = f64::NAN;
             }
         }
-        if let Err(f) = failure::check(&state, &solver.domain, (step, t), &rep.inside_wall, (3.0, speed_limit)) {
+        let here = if distributed { &whole } else { &state };
+        let checked = if measures {
+            failure::check(here, &solver.domain, (step, t), &rep.inside_wall, (3.0, speed_limit))
+        } else {
+            Ok(())
+        };
+        if distributed {
+            // Rank 0 has seen every particle: the ranks stop together or go on together.
+            let mut failed = [f64::from(u8::from(checked.is_err()))];
+            session.allreduce_max(&mut failed)?;
+            if failed[0] > 0.0 {
+                let message = match checked {
+                    Err(f) => f.to_string(),
+                    Ok(()) => format!(
+                        "rank {}: stopped with the other ranks (rank 0 reports why)",
+                        session.rank()
+                    ),
+                };
+                failure = Some(anyhow::Error::new(parallel::Collective { message }));
+                break;
+            }
+        } else if let Err(f) = checked {
             failure = Some(anyhow::Error::new(f));
             break;
         }
+        let here = if distributed { &whole } else { &state };
         let s = &rep.ppe.stats;
         counts.its_total += s.iterations as u64;
         counts.its_max = counts.its_max.max(s.iterations as u64);
         counts.crossings += rep.wall_crossings as u64;
         counts.rebuilds += u64::from(rep.ppe.pc_rebuilt);
-        metrics.sample(t, &state);
+        if measures {
+            metrics.sample(t, here);
+        }
         if let Some(ts) = series.as_mut() {
             let mut row: Vec<Value> = vec![
                 step.into(),
@@ -451,14 +521,14 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
                 rep.surface_kept_inside.into(),
                 usize::from(rep.ppe.pc_rebuilt).into(),
                 rep.wall_crossings.into(),
-                crate::solver::max_speed(&state).into(),
+                crate::solver::max_speed(here).into(),
             ];
-            row.extend(metrics.row(t, &state).into_iter().map(Value::from));
+            row.extend(metrics.row(t, here).into_iter().map(Value::from));
             ts.row(&row)?;
         }
         if t >= next_frame * (1.0 - 1e-9) {
             if let Some(fr) = frames.as_mut() {
-                fr.write(&state, t, step as u64)?;
+                fr.write(here, t, step as u64)?;
             }
             next_frame += frame_dt;
         }
@@ -467,27 +537,32 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
             if let Some(f) = &folder {
                 snapshot(
                     &f.root().join(format!("snapshot_{label}.png")),
-                    &state,
+                    here,
                     &view,
                     (&label, t),
                 )?;
             }
         }
         if every.is_some_and(|k| step % k == 0) {
-            checkpoint(&state, step, t, next_frame, counts)?;
+            checkpoint(here, step, t, next_frame, counts)?;
             // Both this run and one restarted here start the next step from a
             // fresh AMG hierarchy, so they take the same iterates.
             solver.ppe.force_rebuild();
         }
         progress.update(step as u64, t, dt);
-        if interrupt::requested() {
+        let mut stop = [f64::from(u8::from(interrupt::requested()))];
+        if distributed {
+            // Ctrl-C reaches the ranks at different steps: they stop at the same one.
+            session.allreduce_max(&mut stop)?;
+        }
+        if stop[0] > 0.0 {
             progress.finish(step as u64, t);
             if let Some(ts) = series.take() {
                 ts.finish()?;
             }
-            let path = checkpoint(&state, step, t, next_frame, counts)?;
+            let path = checkpoint(here, step, t, next_frame, counts)?;
             if let Some(fr) = frames.as_mut() {
-                fr.write(&state, t, step as u64)?;
+                fr.write(here, t, step as u64)?;
             }
             return Err(anyhow::Error::new(Interrupted {
                 step,
@@ -520,10 +595,29 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
             Some(e.context(format!("the run stopped{saved}{ck}")))
         }
     };
+    if distributed && root {
+        state = std::mem::take(&mut whole);
+    }
     if failure.is_none() && frames.as_ref().is_some_and(|f| f.len() == 1 || frame_dt == 0.0) {
         if let Some(fr) = frames.as_mut() {
             fr.write(&state, t, step as u64)?;
         }
+    }
+    // Collective: every rank takes part.
+    let division = match &ranks {
+        Some(rk) => Some(rk.report(session, step)?),
+        None => None,
+    };
+    if !measures {
+        // Another rank than 0 of a divided run: rank 0 reports and writes.
+        return match failure {
+            Some(e) => Err(e),
+            None => Ok(RunResult {
+                summary: serde_json::Value::Null,
+                state,
+                folder: folder_path,
+            }),
+        };
     }
     let plots = match &folder {
         Some(f) => metrics.plots(f.root()),
@@ -539,7 +633,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         .insert("solver", solver.solver_description())?
         .insert("ranks", session.size())?
         .insert("threads", rayon::current_num_threads())?
-        .insert("particles", state.len())?
+        .insert("particles", total)?
         .insert("fluid_particles", state.count(Kind::Fluid))?
         .insert("steps", step)?
         .insert("time", t)?;
@@ -572,6 +666,9 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         .insert("viscous_ksp_iterations", solver.viscous_iterations)?;
     if speed_limit.is_finite() {
         summary.insert("speed_limit", speed_limit)?;
+    }
+    if let Some(r) = division {
+        summary.insert("ranks_division", r)?;
     }
     if let Some((c, f)) = &start {
         summary.insert("restarted_from", [f.display().to_string(), c.step.to_string()])?;
@@ -690,4 +787,112 @@ pub fn peak_rss_bytes() -> Option<u64> {
     let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
     let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb * 1024)
+}
+
+/// Imbalance (most particles on a rank over the mean) past which the
+/// domain is cut again.
+const REBALANCE_ABOVE: f64 = 1.10;
+
+/// The division of the particles among ranks, and what it cost.
+struct Ranks {
+    decomp: Decomposition,
+    /// Halo depth: [`parallel::HALO_RADII`] search radii.
+    width: f64,
+    stats: RankStats,
+}
+
+#[derive(Default)]
+struct RankStats {
+    /// Particles that moved to another rank, summed over the steps (this rank's).
+    moved: usize,
+    /// Halo particles received, summed over the steps (this rank's).
+    halo: usize,
+    /// Owned particles, summed over the steps (this rank's).
+    owned: usize,
+    rebalances: usize,
+    /// The largest imbalance seen (before any rebalance).
+    worst_imbalance: f64,
+}
+
+impl Ranks {
+    /// Cuts the domain again when one rank holds more than
+    /// [`REBALANCE_ABOVE`] times the mean (the decision is the same on every rank).
+    fn rebalance(&mut self, session: &Session, domain: &crate::geometry::Domain, state: &mut Particles) -> Result<()> {
+        let imbalance = imbalance(session, state.len())?;
+        self.stats.worst_imbalance = self.stats.worst_imbalance.max(imbalance);
+        if imbalance > REBALANCE_ABOVE {
+            self.decomp = Decomposition::balance(session, domain, &state.x)?;
+            self.stats.moved += parallel::migrate(session, &self.decomp, state)?;
+            self.stats.rebalances += 1;
+        }
+        Ok(())
+    }
+
+    /// The summary's account of the division (sums over the ranks).
+    fn report(&self, session: &Session, steps: usize) -> Result<serde_json::Value> {
+        let s = &self.stats;
+        let mut v = [s.halo as f64, s.owned as f64, s.moved as f64];
+        session.allreduce_sum(&mut v)?;
+        let mut w = [s.worst_imbalance];
+        session.allreduce_max(&mut w)?;
+        Ok(serde_json::json!({
+            "halo_radii": parallel::HALO_RADII,
+            "halo_over_owned": if v[1] > 0.0 { v[0] / v[1] } else { 0.0 },
+            "moved_per_step": v[2] / steps.max(1) as f64,
+            "rebalances": s.rebalances,
+            "rebalance_above": REBALANCE_ABOVE,
+            "worst_imbalance": w[0],
+        }))
+    }
+}
+
+/// Most particles on one rank over the mean.
+fn imbalance(session: &Session, owned: usize) -> Result<f64> {
+    let mut n = vec![0.0; session.size()];
+    n[session.rank()] = owned as f64;
+    session.allreduce_sum(&mut n)?;
+    let mean = n.iter().sum::<f64>() / n.len() as f64;
+    Ok(if mean > 0.0 {
+        n.iter().fold(0.0f64, |m, &c| m.max(c)) / mean
+    } else {
+        1.0
+    })
+}
+
+/// One step of this rank's particles with their halo (see `crate::parallel`).
+fn step_on_ranks(
+    session: &Session,
+    solver: &mut Projection<'_>,
+    ranks: &mut Ranks,
+    state: &mut Particles,
+    dt: f64,
+) -> Result<StepReport> {
+    let halo = Halo::build(session, &ranks.decomp, state, ranks.width)?;
+    halo.append(state)?;
+    let stepped = solver.step_on(state, dt, Some(&halo));
+    parallel::truncate(state, halo.owned);
+    ranks.stats.halo += halo.len();
+    ranks.stats.owned += halo.owned;
+    let mut rep = stepped?;
+    // Counts over every rank's own particles.
+    let mut c = [rep.free_surface_count as f64, rep.surface_kept_inside as f64];
+    session.allreduce_sum(&mut c)?;
+    (rep.free_surface_count, rep.surface_kept_inside) = (c[0] as usize, c[1] as usize);
+    Ok(rep)
+}
+
+/// The particles each rank found inside a wall (its indices), as indices of
+/// the whole state on rank 0 (ids; every particle in id order there).
+fn inside_wall_ids(session: &Session, state: &Particles, inside: &[usize], total: usize) -> Result<Vec<usize>> {
+    let mut count = [inside.len() as f64];
+    session.allreduce_sum(&mut count)?;
+    if count[0] == 0.0 {
+        return Ok(Vec::new());
+    }
+    let mut flag = vec![0.0; state.len()];
+    for &i in inside {
+        flag[i] = 1.0;
+    }
+    let all = parallel::gather_values(session, &state.id, &flag, total)?;
+    Ok(all.map_or_else(Vec::new, |a| (0..total).filter(|&k| a[k] == 1.0).collect()))
 }

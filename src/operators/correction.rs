@@ -78,34 +78,71 @@ fn invert(m: &Matrix3<f64>, dim: Dim) -> Matrix3<f64> {
 /// whatever the neighbourhood (a particle with two neighbours in a line has a
 /// singular `M`). In 2D the z row and column are the identity.
 pub fn bounded_inverse(m: &Matrix3<f64>, dim: Dim, floor: f64) -> Matrix3<f64> {
-    match dim {
-        Dim::Two => {
-            let b = Matrix2::new(m[(0, 0)], m[(0, 1)], m[(1, 0)], m[(1, 1)]);
-            let b = 0.5 * (b + b.transpose());
-            let e = nalgebra::SymmetricEigen::new(b);
-            let inv = e.eigenvectors
-                * Matrix2::from_diagonal(&e.eigenvalues.map(|l| 1.0 / l.max(floor)))
-                * e.eigenvectors.transpose();
-            Matrix3::new(
-                inv[(0, 0)],
-                inv[(0, 1)],
-                0.0,
-                inv[(1, 0)],
-                inv[(1, 1)],
-                0.0,
-                0.0,
-                0.0,
-                1.0,
-            )
+    let d = dim.d();
+    let b = 0.5 * (m + m.transpose());
+    let (lambda, v) = symmetric_eigen(&b, d);
+    let mut inv = Matrix3::zeros();
+    for (k, l) in lambda.iter().enumerate().take(d) {
+        let e = v.column(k);
+        inv += (1.0 / l.max(floor)) * e * e.transpose();
+    }
+    if d == 2 {
+        inv[(2, 2)] = 1.0;
+    }
+    inv
+}
+
+/// Eigenvalues and orthonormal eigenvectors (columns) of the leading `d × d`
+/// block of the symmetric `a`, by cyclic Jacobi rotations: accurate to
+/// round-off however close the eigenvalues (nalgebra 0.33's `SymmetricEigen`
+/// returned wrong eigenvectors for a moment matrix with two eigenvalues
+/// 2e-8 apart, which made a free-surface particle's correction depend on
+/// the last bits of its neighbours' positions).
+fn symmetric_eigen(a: &Matrix3<f64>, d: usize) -> ([f64; 3], Matrix3<f64>) {
+    let mut a = *a;
+    let mut v = Matrix3::identity();
+    let scale = (0..d)
+        .map(|k| a[(k, k)].abs())
+        .fold(0.0, f64::max)
+        .max(f64::MIN_POSITIVE);
+    for _ in 0..50 {
+        let off: f64 = (0..d)
+            .flat_map(|p| (p + 1..d).map(move |q| (p, q)))
+            .map(|(p, q)| a[(p, q)].powi(2))
+            .sum();
+        if off.sqrt() <= 1e-15 * scale {
+            break;
         }
-        Dim::Three => {
-            let b = 0.5 * (m + m.transpose());
-            let e = nalgebra::SymmetricEigen::new(b);
-            e.eigenvectors
-                * Matrix3::from_diagonal(&e.eigenvalues.map(|l| 1.0 / l.max(floor)))
-                * e.eigenvectors.transpose()
+        for p in 0..d {
+            for q in p + 1..d {
+                let apq = a[(p, q)];
+                if apq == 0.0 {
+                    continue;
+                }
+                let theta = (a[(q, q)] - a[(p, p)]) / (2.0 * apq);
+                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+                let c = 1.0 / (t * t + 1.0).sqrt();
+                let s = t * c;
+                // A ← Jᵀ A J, V ← V J, J the rotation in the (p, q) plane.
+                for k in 0..d {
+                    let (akp, akq) = (a[(k, p)], a[(k, q)]);
+                    a[(k, p)] = c * akp - s * akq;
+                    a[(k, q)] = s * akp + c * akq;
+                }
+                for k in 0..d {
+                    let (apk, aqk) = (a[(p, k)], a[(q, k)]);
+                    a[(p, k)] = c * apk - s * aqk;
+                    a[(q, k)] = s * apk + c * aqk;
+                }
+                for k in 0..3 {
+                    let (vkp, vkq) = (v[(k, p)], v[(k, q)]);
+                    v[(k, p)] = c * vkp - s * vkq;
+                    v[(k, q)] = s * vkp + c * vkq;
+                }
+            }
         }
     }
+    ([a[(0, 0)], a[(1, 1)], a[(2, 2)]], v)
 }
 
 /// `⟨∇φ⟩_i = M_i⁻¹ Σ_j G_ij (φ_j − φ_i)(x_j − x_i)`.
@@ -190,5 +227,35 @@ mod tests {
             worst_plain > 1e-3,
             "the plain gradient was exact too ({worst_plain}): the test shows nothing"
         );
+    }
+}
+
+#[cfg(test)]
+mod bounded_inverse_tests {
+    use super::*;
+
+    /// A free-surface particle's moment matrix (3D tank at rest, jittered by
+    /// 1e-6 l0): two eigenvalues 2e-8 apart, all above the floor, so the
+    /// bounded inverse is the inverse (nalgebra 0.33's `SymmetricEigen` got
+    /// this one wrong by 5 %).
+    #[test]
+    fn bounded_inverse_is_the_inverse_when_every_eigenvalue_is_above_the_floor() {
+        let m = Matrix3::new(
+            0.7417376941693741,
+            5.977118582017334e-9,
+            2.8057007366814602e-8,
+            5.977118582017334e-9,
+            0.7417377072010017,
+            1.44006073179317e-8,
+            2.805700735987571e-8,
+            1.44006073179317e-8,
+            0.5004687169561828,
+        );
+        let err = (bounded_inverse(&m, Dim::Three, 0.25) * m - Matrix3::identity()).norm();
+        assert!(err < 1e-14, "M̃⁻¹ M − I = {err:e}");
+        // Below the floor the eigenvalue is raised: diag(1, 0.1) → diag(1, 1/0.25).
+        let m = Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.1, 0.0, 0.0, 0.0, 0.0);
+        let inv = bounded_inverse(&m, Dim::Two, 0.25);
+        assert!((inv - Matrix3::new(1.0, 0.0, 0.0, 0.0, 4.0, 0.0, 0.0, 0.0, 1.0)).norm() < 1e-15);
     }
 }

@@ -108,6 +108,8 @@ pub struct Ksp<'s> {
     config: KspConfig,
     /// Global size of the current operator, to reset the KSP when it changes.
     size: Option<usize>,
+    /// This rank's rows of the operator it has.
+    local_rows: usize,
     from_options_done: bool,
     guess_nonzero: bool,
     last: Option<SolveStats>,
@@ -140,6 +142,7 @@ impl<'s> Ksp<'s> {
             session,
             config,
             size: None,
+            local_rows: 0,
             from_options_done: false,
             guess_nonzero: false,
             last: None,
@@ -180,7 +183,17 @@ impl<'s> Ksp<'s> {
     /// options again and keeps the warm-start setting.
     pub fn set_operators(&mut self, a: &Matrix<'s>) -> Result<()> {
         let n = a.global_rows();
-        if self.size.is_some_and(|m| m != n) {
+        // PETSc keeps an operator's layout: a new global size, or new local
+        // sizes on any rank (particles moved between ranks), needs a new KSP
+        // (decided together: creating one is collective).
+        let mut relaid = [f64::from(u8::from(
+            self.size.is_some() && a.ownership().len() != self.local_rows,
+        ))];
+        if self.session.size() > 1 {
+            self.session.allreduce_max(&mut relaid)?;
+        }
+        self.local_rows = a.ownership().len();
+        if self.size.is_some_and(|m| m != n) || relaid[0] > 0.0 {
             let fresh = Self::create_raw(self.session, &self.config)?;
             // SAFETY: the old KSP is ours and replaced at once.
             unsafe { ffi::KSPDestroy(&mut self.raw) };

@@ -10,6 +10,7 @@ mod ksp;
 mod matrix;
 mod nullspace;
 mod session;
+mod sf;
 mod vector;
 mod viewer;
 
@@ -18,4 +19,5 @@ pub use ksp::{ConvergedReason, Ksp, KspConfig, SolveStats, PRESSURE_MAX_IT, PRES
 pub use matrix::Matrix;
 pub use nullspace::NullSpace;
 pub use session::Session;
+pub use sf::StarForest;
 pub use vector::Vector;

@@ -31,6 +31,7 @@ use crate::geometry::{Domain, Vec3};
 use crate::neighbours::CellList;
 use crate::operators::{self, lsmps};
 use crate::pair_list::{par_for_each, PairList};
+use crate::parallel::Halo;
 use crate::particles::{Kind, Particles};
 use crate::petsc::Session;
 use crate::scene::{
@@ -115,6 +116,7 @@ pub struct Stages {
 /// Solver workspace: discretisation, neighbour search, PPE and scratch. The
 /// particle state is passed in, never stored here.
 pub struct Projection<'s> {
+    session: &'s Session,
     pub scene: Scene,
     pub disc: Discretisation,
     pub stages: Stages,
@@ -133,6 +135,8 @@ pub struct Projection<'s> {
     pub ppe: PressureSolver<'s>,
     /// The lattice spacing `l0`.
     pub l0: f64,
+    /// The largest radius a stage reads neighbours within (the neighbour search's).
+    pub search_radius: f64,
     /// The explicit viscous step's stability limit (explicit viscosity only).
     pub explicit_limit: Option<ExplicitLimit>,
     /// Explicit viscous sub-steps taken, summed over the steps.
@@ -259,6 +263,7 @@ impl<'s> Projection<'s> {
             None
         };
         Ok(Projection {
+            session,
             explicit_limit,
             viscous_substeps: 0,
             viscous_iterations: 0,
@@ -276,6 +281,7 @@ impl<'s> Projection<'s> {
             runs: StageRuns::default(),
             ppe,
             l0,
+            search_radius: search,
             cells,
             pairs: PairList::default(),
             pressure_pairs: PairList::default(),
@@ -316,7 +322,7 @@ impl<'s> Projection<'s> {
         if let Some(dt) = t.dt {
             return dt;
         }
-        let u_max = max_speed(state);
+        let u_max = self.global_max_speed(state, state.len());
         // At rest, let gravity set the velocity scale: u ~ sqrt(g l0).
         let u_scale = u_max.max((self.body_force.norm() * self.l0).sqrt());
         // The implicit viscous stage has no limit; the explicit one is capped
@@ -369,10 +375,35 @@ impl<'s> Projection<'s> {
         }
     }
 
+    /// The largest fluid speed of the first `owned` particles of `state`, over every rank.
+    fn global_max_speed(&self, state: &Particles, owned: usize) -> f64 {
+        let mut u = [state.u[..owned]
+            .iter()
+            .zip(&state.kind)
+            .filter(|(_, &k)| k == Kind::Fluid)
+            .map(|(u, _)| u.norm())
+            .fold(0.0, f64::max)];
+        if self.session.size() > 1 {
+            // A failed reduction is an MPI failure: NaN makes the step fail loudly.
+            if self.session.allreduce_max(&mut u).is_err() {
+                return f64::NAN;
+            }
+        }
+        u[0]
+    }
+
     /// One projection step of length `dt`. On error the state may be half
     /// updated: the caller keeps the last good state.
     pub fn step(&mut self, state: &mut Particles, dt: f64) -> Result<StepReport> {
+        self.step_on(state, dt, None)
+    }
+
+    /// One step of the particles divided among ranks: `state` holds this
+    /// rank's particles and then `halo`'s (see `crate::parallel`); the owned
+    /// ones come out right, the halo's are dropped after.
+    pub fn step_on(&mut self, state: &mut Particles, dt: f64, halo: Option<&Halo<'_>>) -> Result<StepReport> {
         let n = state.len();
+        let owned = halo.map_or(n, |h| h.owned);
         self.resize(n);
         let d = self.domain.dim.d();
         let rho = self.scene.fluid.density;
@@ -492,7 +523,7 @@ impl<'s> Projection<'s> {
             self.runs.collisions += 1;
             stages::collisions(
                 &self.pairs.pairs,
-                &state.kind,
+                (&state.id, &state.kind),
                 &mut state.u,
                 c.distance * self.l0,
                 c.restitution,
@@ -610,6 +641,8 @@ impl<'s> Projection<'s> {
                 known: &self.known,
                 source: &self.source,
                 diag,
+                ids: &state.id,
+                halo,
             },
             self.disc.ops.as_ref(),
             &mut self.pi,
@@ -632,13 +665,23 @@ impl<'s> Projection<'s> {
         if self.mirror_walls {
             // A wall particle shows the pressure of the fluid at its mirror image
             // (nearest fluid particle within l0), hydrostatically carried over.
+            // Equally near (to round-off): the lower id, whatever the numbering.
             let (cells, kind, x, walls, l0, pi) = (&self.cells, &state.kind, &state.x, &self.walls, self.l0, &self.pi);
+            let id = &state.id;
             par_for_each(&mut state.p, |i, p| {
                 if kind[i] != Kind::Fluid {
                     let m = stages::mirror_point(walls, l0, &x[i]);
-                    let mut best = (l0, None);
+                    // Within l0, a lattice neighbour's distance excluded
+                    // whatever the round-off (at rest the mirror point is a
+                    // lattice site: a fluid particle is at 0 or at ≥ l0).
+                    let mut best: (f64, Option<usize>) = ((1.0 - 1e-6) * l0, None);
+                    let tie = 1e-9 * l0;
                     cells.for_each_near(&m, |j, _, r| {
-                        if kind[j] == Kind::Fluid && r < best.0 {
+                        let nearer = match best.1 {
+                            None => r < best.0,
+                            Some(b) => r < best.0 - tie || (r <= best.0 + tie && id[j] < id[b]),
+                        };
+                        if kind[j] == Kind::Fluid && nearer {
                             best = (r, Some(j));
                         }
                     });
@@ -737,7 +780,7 @@ impl<'s> Projection<'s> {
         let t = Instant::now();
         if let Some(sh) = &self.scene.shifting {
             self.runs.shifting += 1;
-            let u_max = max_speed(state);
+            let u_max = self.global_max_speed(state, owned);
             let re = self.disc.radius;
             let dcoef = sh.coefficient * re * u_max * dt;
             let fs = self.stages.free_surface.then_some(&state.free_surface[..]);
@@ -809,10 +852,11 @@ impl<'s> Projection<'s> {
         };
         stages::wrap_periodic(&self.domain, &mut state.x);
         self.times.shifting += t.elapsed().as_secs_f64();
+        inside_wall.retain(|&i| i < owned);
 
         Ok(StepReport {
             dt,
-            free_surface_count: state.free_surface.iter().filter(|&&f| f).count(),
+            free_surface_count: state.free_surface[..owned].iter().filter(|&&f| f).count(),
             surface_kept_inside: surface.kept_inside,
             ppe,
             wall_crossings,

@@ -14,6 +14,7 @@
 use super::mirror::MirrorEntry;
 use crate::operators::PairCoefficients;
 use crate::pair_list::{as_atomic_f64, as_atomic_i32, PairList, MIN_PARTICLES_PER_TASK};
+use crate::parallel::Halo;
 use crate::petsc::{Ksp, KspConfig, Matrix, NullSpace, Session, SolveStats};
 use anyhow::{Context, Result};
 use rayon::prelude::*;
@@ -81,6 +82,11 @@ pub struct PpeSystem<'a> {
     pub source: &'a [f64],
     /// The compressibility term `c ≥ 0` of `A = −∇²_h + c I`.
     pub diag: f64,
+    /// The particles' ids (the preconditioner is kept while the rows are the same particles).
+    pub ids: &'a [u32],
+    /// Particles divided among ranks: the first `halo.owned` are this rank's,
+    /// the rest its halo. Without one, every rank holds every particle.
+    pub halo: Option<&'a Halo<'a>>,
 }
 
 pub struct PressureSolver<'s> {
@@ -90,9 +96,9 @@ pub struct PressureSolver<'s> {
     three_d: bool,
     rtol: f64,
     policy: ReusePolicy,
-    /// Particle → unknown (−1: `P = 0` or not in the PPE).
+    /// Particle → its global row (−1: `P = 0` or not in the PPE).
     row_of: Vec<i32>,
-    /// Unknown → particle.
+    /// This rank's rows → particle.
     particle_of: Vec<u32>,
     /// Per particle: its row's sums while the matrix is built, in three
     /// parts (own strip, the strip before, strip 0; see `PairList`).
@@ -104,8 +110,9 @@ pub struct PressureSolver<'s> {
     touches_known: Vec<bool>,
     age: usize,
     its_after_setup: usize,
-    /// The unknowns (particles) of the matrix the hierarchy was last used with.
-    last_unknowns: Vec<u32>,
+    /// The ids of this rank's rows, and the global row count, of the matrix
+    /// the hierarchy was last used with.
+    last_unknowns: (Vec<u32>, usize),
     /// Rebuild the hierarchy at the next solve whatever the policy says.
     rebuild_next: bool,
     /// Where to write the system of a failed solve (issue 5).
@@ -133,7 +140,7 @@ impl<'s> PressureSolver<'s> {
             touches_known: Vec::new(),
             age: 0,
             its_after_setup: 0,
-            last_unknowns: Vec::new(),
+            last_unknowns: (Vec::new(), 0),
             rebuild_next: false,
             dump_dir: None,
         })
@@ -156,27 +163,55 @@ impl<'s> PressureSolver<'s> {
             known,
             source,
             diag,
+            ids,
+            halo,
         } = system;
         let t0 = std::time::Instant::now();
         let n = unknown.len();
+        let (rank, size) = (self.session.rank(), self.session.size());
         self.row_of.clear();
         self.particle_of.clear();
-        for (i, &u) in unknown.iter().enumerate() {
-            if u {
-                self.row_of.push(self.particle_of.len() as i32);
-                self.particle_of.push(i as u32);
-            } else {
-                self.row_of.push(-1);
+        let (m, first, local) = match halo {
+            None => {
+                // Every rank holds every particle: the unknowns in particle
+                // order, in equal blocks of rows.
+                let mut m = 0usize;
+                for &u in unknown {
+                    self.row_of.push(if u { m as i32 } else { -1 });
+                    m += usize::from(u);
+                }
+                let local = m / size + usize::from(rank < m % size);
+                let first = rank * (m / size) + rank.min(m % size);
+                self.particle_of.extend(
+                    (0..n as u32)
+                        .filter(|&i| (first as i32..(first + local) as i32).contains(&self.row_of[i as usize])),
+                );
+                (m, first, local)
             }
-        }
-        let m = self.particle_of.len();
+            Some(h) => {
+                // Rows of the owned unknowns, rank after rank; the halo's
+                // rows from their owners.
+                self.particle_of
+                    .extend((0..h.owned as u32).filter(|&i| unknown[i as usize]));
+                let local = self.particle_of.len();
+                let mut counts = vec![0.0; size];
+                counts[rank] = local as f64;
+                self.session.allreduce_sum(&mut counts)?;
+                let first = counts[..rank].iter().sum::<f64>() as usize;
+                let m = counts.iter().sum::<f64>() as usize;
+                let mut rows = vec![-1.0; n];
+                for (k, &i) in self.particle_of.iter().enumerate() {
+                    rows[i as usize] = (first + k) as f64;
+                }
+                h.update(&mut rows)?;
+                self.row_of.extend(rows.iter().map(|&r| r as i32));
+                (m, first, local)
+            }
+        };
         anyhow::ensure!(
             m > 0,
             "the pressure Poisson equation has no unknowns (every particle is free-surface)"
         );
-        let (rank, size) = (self.session.rank(), self.session.size());
-        let local = m / size + usize::from(rank < m % size);
-        let first = rank * (m / size) + rank.min(m % size);
         let owned = first as i32..(first + local) as i32;
 
         // Rows of the owned unknowns as CSR: count, offset, fill (pairs strip
@@ -207,7 +242,14 @@ impl<'s> PressureSolver<'s> {
         let dirichlet_pair = [&*mine, &*next, &*wrap]
             .iter()
             .any(|part| part.par_iter().with_min_len(MIN_PARTICLES_PER_TASK).any(|s| s.mixed));
-        let mut dirichlet_neighbour = dirichlet_pair;
+        let mut dirichlet_neighbour = dirichlet_pair && halo.is_none();
+        if halo.is_some() {
+            // Pairs of the owned rows only (the halo's own rows are another rank's).
+            dirichlet_neighbour = (0..n).any(|i| {
+                let s = mine[i].mixed || next.get(i).is_some_and(|s| s.mixed) || wrap.get(i).is_some_and(|s| s.mixed);
+                s && own(row_of[i])
+            });
+        }
         // An image entry (i sees the image of a) is one-sided: row i only.
         for e in mirror.iter().filter(|e| e.i != e.a) {
             let (ri, ra) = (row_of[e.i as usize], row_of[e.a as usize]);
@@ -224,7 +266,7 @@ impl<'s> PressureSolver<'s> {
         let mut row_ptr = Vec::with_capacity(local + 1);
         let mut acc = 0i32;
         for k in 0..local {
-            let i = self.particle_of[first + k] as usize;
+            let i = self.particle_of[k] as usize;
             row_ptr.push(acc);
             acc += 1;
             mine[i].diag = diag;
@@ -299,7 +341,7 @@ impl<'s> PressureSolver<'s> {
         // Each row's parts combined (own, the strip before, strip 0, in that
         // order): its diagonal, right-hand side, guess and known flag; then the
         // row sorted by column, repeats summed in the order they came.
-        let particle_of = &self.particle_of[first..first + local];
+        let particle_of = &self.particle_of[..];
         let (mine, next, wrap) = (&*mine, &*next, &*wrap);
         let whole = |i: usize| {
             let mut s = mine[i];
@@ -393,6 +435,12 @@ impl<'s> PressureSolver<'s> {
         } else {
             0
         };
+        if size > 1 {
+            // Every rank's rows: one known value anywhere makes the matrix regular.
+            let mut any = [f64::from(u8::from(dirichlet_neighbour))];
+            self.session.allreduce_max(&mut any)?;
+            dirichlet_neighbour = any[0] > 0.0;
+        }
         let singular = !dirichlet_neighbour && diag == 0.0;
         let mut a = Matrix::from_csr_values(self.session, compact_ptr, cols, vals)?;
         a.set_symmetric(self.symmetric)?;
@@ -412,7 +460,18 @@ impl<'s> PressureSolver<'s> {
 
         // Rows are the unknowns in particle order: a hierarchy built for another
         // set of unknowns (even of the same size) belongs to another matrix.
-        let same_unknowns = self.last_unknowns == self.particle_of;
+        let mut same_unknowns = self.last_unknowns.1 == m
+            && self
+                .last_unknowns
+                .0
+                .iter()
+                .eq(self.particle_of.iter().map(|&i| &ids[i as usize]));
+        if size > 1 {
+            // The same on every rank, or the ranks would disagree on rebuilding.
+            let mut differ = [f64::from(u8::from(!same_unknowns))];
+            self.session.allreduce_max(&mut differ)?;
+            same_unknowns = differ[0] == 0.0;
+        }
         let mut rebuild = std::mem::take(&mut self.rebuild_next)
             || !same_unknowns
             || self.age >= self.policy.max_age
@@ -421,7 +480,11 @@ impl<'s> PressureSolver<'s> {
                 .last_stats()
                 .is_some_and(|s| s.iterations as f64 > self.policy.growth * self.its_after_setup as f64 + 2.0);
         if !same_unknowns {
-            self.last_unknowns.clone_from(&self.particle_of);
+            self.last_unknowns.0.clear();
+            self.last_unknowns
+                .0
+                .extend(self.particle_of.iter().map(|&i| ids[i as usize]));
+            self.last_unknowns.1 = m;
         }
         self.ksp.set_reuse_preconditioner(!rebuild)?;
         self.ksp.set_operators(&a)?;
@@ -450,10 +513,22 @@ impl<'s> PressureSolver<'s> {
         if let Some(ns) = &ns {
             ns.remove_from(&mut x)?;
         }
-        let all = x.gather_all()?;
-        for i in 0..n {
-            let r = self.row_of[i];
-            p[i] = if r >= 0 { all[r as usize] } else { known[i] };
+        match halo {
+            None => {
+                let all = x.gather_all()?;
+                for i in 0..n {
+                    let r = self.row_of[i];
+                    p[i] = if r >= 0 { all[r as usize] } else { known[i] };
+                }
+            }
+            Some(h) => {
+                let mine = x.to_local_vec()?;
+                p.copy_from_slice(known);
+                for (k, &i) in self.particle_of.iter().enumerate() {
+                    p[i as usize] = mine[k];
+                }
+                h.update(p)?;
+            }
         }
         Ok(PpeReport {
             unknowns: m,

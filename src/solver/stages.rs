@@ -187,6 +187,10 @@ pub fn enforce_walls(
 ) -> usize {
     let mut crossed = 0;
     inside.clear();
+    // A particle at rest on the lattice sits on the limit (margin l0): a
+    // round-off beyond it is no crossing, or the reversed velocity would
+    // hinge on the last bit of a position.
+    let tolerance = 1e-9 * margin;
     for i in 0..x.len() {
         if kind[i] != Kind::Fluid {
             continue;
@@ -194,7 +198,7 @@ pub fn enforce_walls(
         for w in planes {
             let limit = w.at + w.inside * margin;
             let depth = (limit - x[i][w.axis]) * w.inside;
-            if depth > 0.0 {
+            if depth > tolerance {
                 if depth > deep && inside.last() != Some(&i) {
                     inside.push(i);
                 }
@@ -264,10 +268,19 @@ pub fn enforce_solid(
 /// particles closer than `distance` that approach each other exchange the
 /// normal part of their relative velocity with restitution `e`. Fixed
 /// particles (walls, dummies) do not move: the fluid particle takes it all.
+/// Pairs are taken in the order of their particles' ids (a collision
+/// changes the velocities the next one sees), so the result does not depend
+/// on how particles are numbered or divided among ranks.
 /// Returns how many pairs collided.
-pub fn collisions(pairs: &[Pair], kind: &[Kind], u: &mut [Vec3], distance: f64, e: f64) -> usize {
+pub fn collisions(pairs: &[Pair], (id, kind): (&[u32], &[Kind]), u: &mut [Vec3], distance: f64, e: f64) -> usize {
+    let key = |p: &Pair| {
+        let (a, b) = (id[p.i as usize], id[p.j as usize]);
+        (a.min(b), a.max(b))
+    };
+    let mut close: Vec<&Pair> = pairs.iter().filter(|p| p.r < distance && p.r > 0.0).collect();
+    close.sort_unstable_by_key(|p| key(p));
     let mut count = 0;
-    for p in pairs.iter().filter(|p| p.r < distance && p.r > 0.0) {
+    for p in close {
         let (i, j) = (p.i as usize, p.j as usize);
         let (fi, fj) = (kind[i] == Kind::Fluid, kind[j] == Kind::Fluid);
         if !fi && !fj {

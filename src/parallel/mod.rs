@@ -1,0 +1,46 @@
+//! Particles divided among MPI ranks (`mpirun -n K mpsph run ...`), the
+//! communication through PETSc star forests (`PetscSF`): no message layer
+//! of mpsph's own.
+//!
+//! Each rank owns the particles in its part of the domain
+//! ([`Decomposition`], recursive coordinate bisection by particle count).
+//! A step runs on the owned particles and a halo ([`Halo`]) of the other
+//! ranks' particles within a few search radii of the part: thick enough
+//! that every stage before the pressure solve (neighbours, density,
+//! viscosity, free surface, divergence, the PPE rows) is exact on the owned
+//! particles from one exchange per step, where a one-radius halo would need
+//! one exchange per stage. The PPE rows are the owned unknowns, numbered
+//! rank after rank; the halo's pressures after the solve come from their
+//! owners (a second, one-value exchange). After the step the halo is
+//! dropped and particles that crossed into another part move there
+//! ([`migrate`]). Output and measurements gather every particle onto rank 0
+//! in id order ([`gather`]): files and checkpoints do not depend on the
+//! number of ranks.
+
+pub mod decomposition;
+pub mod exchange;
+
+pub use decomposition::Decomposition;
+pub use exchange::{gather, gather_values, migrate, owned_part, truncate, Halo};
+
+/// Halo depth in search radii: the stages chained before the pressure solve
+/// (density and free surface → unknowns of the neighbours → their PPE
+/// columns; viscosity → divergence → source; shifting's gradient of the
+/// corrected velocity) read at most this many radii beyond a particle.
+pub const HALO_RADII: f64 = 4.0;
+
+/// An error every rank reached together (a failure rank 0 diagnosed and all
+/// ranks agreed on, after rank 0 kept the last good state): the ranks stop
+/// and finalise in order, none aborts the others, and only rank 0 reports.
+#[derive(Debug)]
+pub struct Collective {
+    pub message: String,
+}
+
+impl std::fmt::Display for Collective {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for Collective {}
