@@ -42,22 +42,16 @@ fn run_on(ranks: usize, scene_file: &Path, extra: &[&str], tag: &str) -> (VtuDat
     (read_vtu(&dir.join(last)).unwrap(), s)
 }
 
-/// Runs `tag` on 1, 2 and 3 ranks and compares the last frames particle by
-/// particle (frames are in id order whatever the number of ranks).
-fn agree_on_one_two_three(scene_file: &Path, extra: &[&str], tag: &str, l0: f64) -> Vec<serde_json::Value> {
-    let mut frames = Vec::new();
-    let mut summaries = Vec::new();
-    for ranks in [1, 2, 3] {
-        let (f, s) = run_on(ranks, scene_file, extra, tag);
-        frames.push(f);
-        summaries.push(s);
-    }
-    let a = &frames[0].particles;
+/// Two states particle by particle: positions to 1e-7 l0, velocities to
+/// 1e-7 of the velocity scale, pressures to 1e-7 of the largest (module doc).
+fn same_state(a: &VtuData, b: &VtuData, what: &str, l0: f64) {
+    assert_eq!(a.step, b.step, "{what}: frames of different steps");
+    let a = &a.particles;
     let p_max = a.p.iter().fold(0.0f64, |m, p| m.max(p.abs()));
-    assert!(p_max > 0.0, "{tag}: no pressure");
-    for (k, f) in frames.iter().enumerate().skip(1) {
-        let b = &f.particles;
-        assert_eq!(a.id, b.id, "{tag}: {} ranks wrote another set of particles", k + 1);
+    assert!(p_max > 0.0, "{what}: no pressure");
+    {
+        let b = &b.particles;
+        assert_eq!(a.id, b.id, "{what}: another set of particles");
         let (dx, wx) =
             a.x.iter()
                 .zip(&b.x)
@@ -80,8 +74,7 @@ fn agree_on_one_two_three(scene_file: &Path, extra: &[&str], tag: &str, l0: f64)
         let u_max = a.u.iter().map(|u| u.norm()).fold(0.0, f64::max).max((9.81 * l0).sqrt());
         assert!(
             dx <= 1e-7 * l0,
-            "{tag}: 1 and {} ranks: positions differ by {dx:e} m, most at particle {} ({:?} at {:?}; P {} / {}, free surface {} / {})",
-            k + 1,
+            "{what}: positions differ by {dx:e} m, most at particle {} ({:?} at {:?}; P {} / {}, free surface {} / {})",
             a.id[wx],
             a.kind[wx],
             a.x[wx],
@@ -92,20 +85,33 @@ fn agree_on_one_two_three(scene_file: &Path, extra: &[&str], tag: &str, l0: f64)
         );
         assert!(
             du <= 1e-7 * u_max,
-            "{tag}: 1 and {} ranks: velocities differ by {du:e} m/s (scale {u_max:e}), most at particle {}",
-            k + 1,
+            "{what}: velocities differ by {du:e} m/s (scale {u_max:e}), most at particle {}",
             a.id[wu]
         );
         assert!(
             dp <= 1e-7 * p_max,
-            "{tag}: 1 and {} ranks: pressures differ by {dp:e} Pa (max {p_max:e}), most at particle {} ({:?} at {:?}, free surface {} / {})",
-            k + 1,
+            "{what}: pressures differ by {dp:e} Pa (max {p_max:e}), most at particle {} ({:?} at {:?}, free surface {} / {})",
             a.id[worst],
             a.kind[worst],
             a.x[worst],
             a.free_surface[worst],
             b.free_surface[worst]
         );
+    }
+}
+
+/// Runs `tag` on 1, 2 and 3 ranks and compares the last frames particle by
+/// particle (frames are in id order whatever the number of ranks).
+fn agree_on_one_two_three(scene_file: &Path, extra: &[&str], tag: &str, l0: f64) -> Vec<serde_json::Value> {
+    let mut frames = Vec::new();
+    let mut summaries = Vec::new();
+    for ranks in [1, 2, 3] {
+        let (f, s) = run_on(ranks, scene_file, extra, tag);
+        frames.push(f);
+        summaries.push(s);
+    }
+    for (k, f) in frames.iter().enumerate().skip(1) {
+        same_state(&frames[0], f, &format!("{tag}: 1 and {} ranks", k + 1), l0);
     }
     summaries
 }
@@ -163,4 +169,77 @@ fn three_d_tank_on_one_two_and_three_ranks_agree() {
         "hydrostatic_3d",
         0.00625,
     );
+}
+
+/// A checkpoint holds every particle in id order whatever the rank count:
+/// a run checkpointed on one rank continues on two, and the reverse, to the
+/// state of the unbroken run (dam break, 40 steps, checkpoint at 20).
+#[test]
+fn a_checkpoint_restarts_on_another_number_of_ranks() {
+    let l0 = 0.0073;
+    for (first, then) in [(1, 2), (2, 1)] {
+        let dir = scratch(&format!("ranks_ckpt_{first}"));
+        let (ok, o, e) = run(mpirun(first)
+            .arg("run")
+            .arg(scene("dam_break"))
+            .args(["--spacing", "0.0073", "--max-steps", "40", "--checkpoint-every", "20"])
+            .args(["--quiet", "--out"])
+            .arg(&dir)
+            .args(["--", "-ksp_rtol", "1e-12"]));
+        assert!(ok, "unbroken run on {first} ranks failed:\n{o}\n{e}");
+        let again = scratch(&format!("ranks_ckpt_{first}_restart_{then}"));
+        let (ok, o, e) = run(mpirun(then)
+            .arg("run")
+            .arg("--restart")
+            .arg(dir.join("checkpoint_000020.ckpt"))
+            .args(["--max-steps", "40", "--quiet", "--out"])
+            .arg(&again)
+            .args(["--", "-ksp_rtol", "1e-12"]));
+        assert!(ok, "restart on {then} ranks failed:\n{o}\n{e}");
+        let last = |d: &Path| {
+            let pvd = Pvd::read(&d.join("frames.pvd")).unwrap();
+            read_vtu(&d.join(&pvd.entries().last().unwrap().1)).unwrap()
+        };
+        let (a, b) = (last(&dir), last(&again));
+        assert!(a.step > 20, "the last frame ({}) is after the checkpoint", a.step);
+        same_state(&a, &b, &format!("unbroken on {first}, restarted on {then}"), l0);
+    }
+}
+
+/// A NaN put into a particle that rank 1 owns stops both ranks at that
+/// step: rank 0 (which gathers every particle) reports it once, with the
+/// step, time and id, and keeps the last good state; rank 1 stops without
+/// aborting rank 0's writing.
+#[test]
+fn a_failure_on_one_rank_stops_every_rank_with_one_message() {
+    let dir = scratch("ranks_failure");
+    let (ok, o, e) = run(mpirun(2)
+        .args([
+            "run",
+            "--spacing",
+            "0.0073",
+            "--quiet",
+            "--inject-nan-after",
+            "3",
+            "--inject-on-rank",
+            "1",
+        ])
+        .arg("--out")
+        .arg(&dir));
+    assert!(!ok, "the run must fail:\n{o}\n{e}");
+    assert_eq!(e.matches("NaN or Inf").count(), 1, "one report:\n{e}");
+    assert!(e.contains("step 3 (t = ") && e.contains("particle ids: ["), "{e}");
+    assert!(e.contains("rank 1: stopped with the other ranks"), "{e}");
+    assert!(!e.contains("MPI_ABORT"), "no rank aborts the others:\n{e}");
+    let s = read_json(&dir.join("summary.json"));
+    assert_eq!(s["status"], "failed", "{s}");
+    assert_eq!(s["failed_step"], 3);
+    assert!(
+        dir.join("checkpoint_000002.ckpt").is_file(),
+        "the last good state's checkpoint"
+    );
+    let pvd = Pvd::read(&dir.join("frames.pvd")).unwrap();
+    let last = read_vtu(&dir.join(&pvd.entries().last().unwrap().1)).unwrap();
+    assert_eq!(last.step, 2, "the last frame is the last good state");
+    assert!(last.particles.p.iter().all(|p| p.is_finite()));
 }

@@ -72,6 +72,10 @@ pub struct RunArgs {
     /// (exercises the escape detection end to end; not for production runs).
     #[arg(long, hide = true, value_name = "STEP")]
     pub inject_escape_after: Option<usize>,
+    /// Test hook: on several ranks, inject into the lowest-id fluid particle
+    /// of this rank (default: the lowest-id fluid particle of the run).
+    #[arg(long, hide = true, value_name = "RANK")]
+    pub inject_on_rank: Option<usize>,
 }
 
 /// The PPE source term, overriding the scene file's `pressure.source`.
@@ -455,17 +459,23 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
             // Particles inside a wall, by id (indices are this rank's), then
             // the new owners, and every particle on rank 0.
             rep.inside_wall = inside_wall_ids(session, &state, &rep.inside_wall, total)?;
+            // The test hooks hit the particle where it lives, before it is gathered.
+            for (after, escape) in [(args.inject_escape_after, true), (args.inject_nan_after, false)] {
+                if after == Some(step) {
+                    inject_on_owner(session, &mut state, args.inject_on_rank, escape, &solver.domain)?;
+                }
+            }
             rk.stats.moved += parallel::migrate(session, &rk.decomp, &mut state)?;
             rk.rebalance(session, &solver.domain, &mut state)?;
             whole = parallel::gather(session, &state, total)?.unwrap_or_default();
         }
         let view_mut = if distributed { &mut whole } else { &mut state };
-        if measures && args.inject_escape_after == Some(step) {
+        if !distributed && args.inject_escape_after == Some(step) {
             if let Some(i) = view_mut.kind.iter().position(|&k| k == Kind::Fluid) {
                 view_mut.x[i].x = solver.domain.hi.x + 1.0;
             }
         }
-        if measures && args.inject_nan_after == Some(step) {
+        if !distributed && args.inject_nan_after == Some(step) {
             if let Some(i) = view_mut.kind.iter().position(|&k| k == Kind::Fluid) {
                 view_mut.p[i] = f64::NAN;
             }
@@ -895,4 +905,36 @@ fn inside_wall_ids(session: &Session, state: &Particles, inside: &[usize], total
     }
     let all = parallel::gather_values(session, &state.id, &flag, total)?;
     Ok(all.map_or_else(Vec::new, |a| (0..total).filter(|&k| a[k] == 1.0).collect()))
+}
+
+/// The failure hooks on several ranks: the lowest-id fluid particle of rank
+/// `on` (or of the whole run) is moved out of the domain or given a NaN
+/// pressure, by the rank that owns it.
+fn inject_on_owner(
+    session: &Session,
+    state: &mut Particles,
+    on: Option<usize>,
+    escape: bool,
+    domain: &crate::geometry::Domain,
+) -> Result<()> {
+    let mine = (0..state.len())
+        .filter(|&i| state.kind[i] == Kind::Fluid)
+        .min_by_key(|&i| state.id[i]);
+    let target = match on {
+        Some(r) => (session.rank() == r).then_some(mine).flatten(),
+        None => {
+            // The lowest id over the ranks: the largest −id.
+            let mut best = [mine.map_or(f64::NEG_INFINITY, |i| -(state.id[i] as f64))];
+            session.allreduce_max(&mut best)?;
+            mine.filter(|&i| -(state.id[i] as f64) == best[0])
+        }
+    };
+    if let Some(i) = target {
+        if escape {
+            state.x[i].x = domain.hi.x + 1.0;
+        } else {
+            state.p[i] = f64::NAN;
+        }
+    }
+    Ok(())
 }
