@@ -20,7 +20,8 @@ PETSc options:
   -pc_hypre_boomeramg_P_max 4 (strong threshold 0.25 in 2D, 0.5 in 3D).
   -log_view, -help and -options_left behave as in any PETSc program; options
   no solver read are reported at the end of the run.
-Parallel runs: mpirun -n K mpsph ... (PETSc distributes the matrix rows);
+Parallel runs: mpirun -n K mpsph run ... (each rank owns the particles of its
+  part of the domain; halos, migration and the PPE rows through PETSc);
 --threads N for the particle stages of each rank (same bits on any count).";
 
 #[derive(Parser, Debug)]

@@ -333,6 +333,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         state = parallel::owned_part(session, &decomp, &state);
         Some(Ranks {
             decomp,
+            gatherer: parallel::Gatherer::default(),
             width: parallel::HALO_RADII * solver.search_radius,
             stats: RankStats::default(),
         })
@@ -467,7 +468,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
             }
             rk.stats.moved += parallel::migrate(session, &rk.decomp, &mut state)?;
             rk.rebalance(session, &solver.domain, &mut state)?;
-            whole = parallel::gather(session, &state, total)?.unwrap_or_default();
+            rk.gatherer.gather(session, &state, total, &mut whole)?;
         }
         let view_mut = if distributed { &mut whole } else { &mut state };
         if !distributed && args.inject_escape_after == Some(step) {
@@ -806,6 +807,8 @@ const REBALANCE_ABOVE: f64 = 1.10;
 /// The division of the particles among ranks, and what it cost.
 struct Ranks {
     decomp: Decomposition,
+    /// Rank 0's copy of every particle, in buffers kept across steps.
+    gatherer: parallel::Gatherer,
     /// Halo depth: [`parallel::HALO_RADII`] search radii.
     width: f64,
     stats: RankStats,

@@ -163,17 +163,25 @@ pub fn migrate(session: &Session, decomp: &Decomposition, state: &mut Particles)
         for &i in &send {
             keep[i as usize] = false;
         }
-        let order: Vec<usize> = (0..state.len()).filter(|&i| keep[i]).collect();
-        let n = order.len();
-        let mut order = order;
-        order.extend(n..state.len());
-        state.permute(&order);
-        truncate(state, n);
+        fn retain<T>(v: &mut Vec<T>, keep: &[bool]) {
+            let mut k = 0;
+            v.retain(|_| {
+                k += 1;
+                keep[k - 1]
+            });
+        }
+        retain(&mut state.id, &keep);
+        retain(&mut state.kind, &keep);
+        retain(&mut state.x, &keep);
+        retain(&mut state.u, &keep);
+        retain(&mut state.p, &keep);
+        retain(&mut state.n, &keep);
+        retain(&mut state.free_surface, &keep);
     }
     for w in leaves.chunks_exact(WORDS) {
         unpack(state, w);
     }
-    if !send.is_empty() || sf.leaves() > 0 {
+    if sf.leaves() > 0 {
         let mut order: Vec<usize> = (0..state.len()).collect();
         order.sort_unstable_by_key(|&i| state.id[i]);
         state.permute(&order);
@@ -181,32 +189,50 @@ pub fn migrate(session: &Session, decomp: &Decomposition, state: &mut Particles)
     Ok(send.len())
 }
 
+/// Gathers every rank's particles onto rank 0, in id order (ids are
+/// `0..total`), into buffers kept from one step to the next: rank 0's copy
+/// is the whole state, and a fresh one each step would be page faults.
+#[derive(Default)]
+pub struct Gatherer {
+    remote: Vec<(usize, usize)>,
+    leaves: Vec<f64>,
+    roots: Vec<f64>,
+}
+
+impl Gatherer {
+    /// On rank 0 `out` becomes every particle; elsewhere it is left empty.
+    pub fn gather(&mut self, session: &Session, state: &Particles, total: usize, out: &mut Particles) -> Result<()> {
+        let root = session.rank() == 0;
+        ensure!(
+            state.id.iter().all(|&id| (id as usize) < total),
+            "particle ids run past the {total} particles of the run"
+        );
+        self.remote.clear();
+        self.remote.extend(state.id.iter().map(|&id| (0, id as usize)));
+        let roots = if root { total } else { 0 };
+        let sf = StarForest::new(session, roots, &self.remote)?;
+        self.leaves.clear();
+        for i in 0..state.len() {
+            pack(state, i, &mut self.leaves);
+        }
+        self.roots.clear();
+        self.roots.resize(roots * WORDS, f64::NAN);
+        sf.reduce_replace(WORDS, &self.leaves, &mut self.roots)?;
+        truncate(out, 0);
+        for (k, w) in self.roots.chunks_exact(WORDS).enumerate() {
+            ensure!(w[0] as usize == k, "particle {k} is on no rank (or on two)");
+            unpack(out, w);
+        }
+        Ok(())
+    }
+}
+
 /// Every rank's particles on rank 0, in id order (ids are `0..total`);
 /// `None` on the other ranks.
 pub fn gather(session: &Session, state: &Particles, total: usize) -> Result<Option<Particles>> {
-    let root = session.rank() == 0;
-    let remote: Vec<(usize, usize)> = state.id.iter().map(|&id| (0, id as usize)).collect();
-    ensure!(
-        state.id.iter().all(|&id| (id as usize) < total),
-        "particle ids run past the {total} particles of the run"
-    );
-    let roots = if root { total } else { 0 };
-    let sf = StarForest::new(session, roots, &remote)?;
-    let mut leaves = Vec::with_capacity(state.len() * WORDS);
-    for i in 0..state.len() {
-        pack(state, i, &mut leaves);
-    }
-    let mut all = vec![f64::NAN; roots * WORDS];
-    sf.reduce_replace(WORDS, &leaves, &mut all)?;
-    if !root {
-        return Ok(None);
-    }
     let mut out = Particles::default();
-    for (k, w) in all.chunks_exact(WORDS).enumerate() {
-        ensure!(w[0] as usize == k, "particle {k} is on no rank (or on two)");
-        unpack(&mut out, w);
-    }
-    Ok(Some(out))
+    Gatherer::default().gather(session, state, total, &mut out)?;
+    Ok((session.rank() == 0).then_some(out))
 }
 
 /// Of `all` (every particle, as every rank builds it), the ones `decomp`

@@ -21,7 +21,7 @@ pub mod decomposition;
 pub mod exchange;
 
 pub use decomposition::Decomposition;
-pub use exchange::{gather, gather_values, migrate, owned_part, truncate, Halo};
+pub use exchange::{gather, gather_values, migrate, owned_part, truncate, Gatherer, Halo};
 
 /// Halo depth in search radii: the stages chained before the pressure solve
 /// (density and free surface → unknowns of the neighbours → their PPE
