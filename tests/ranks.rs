@@ -243,3 +243,43 @@ fn a_failure_on_one_rank_stops_every_rank_with_one_message() {
     assert_eq!(last.step, 2, "the last frame is the last good state");
     assert!(last.particles.p.iter().all(|p| p.is_finite()));
 }
+
+/// A pressure solve that does not converge (one CG iteration allowed) fails
+/// on every rank at once: both ranks stop with the same diagnosis, the
+/// failed system is written (a collective PETSc view), and rank 0 keeps the
+/// last good state.
+#[test]
+fn a_solve_that_fails_on_every_rank_stops_them_together() {
+    let dir = scratch("ranks_ksp_failure");
+    let (ok, o, e) = run(mpirun(2)
+        .args(["run", "--spacing", "0.0073", "--quiet", "--max-steps", "5", "--out"])
+        .arg(&dir)
+        .args(["--", "-ksp_max_it", "1", "-ksp_rtol", "1e-14"]));
+    assert!(!ok, "the run must fail:\n{o}\n{e}");
+    assert_eq!(e.matches("KSP_DIVERGED_ITS").count(), 2, "both ranks say why:\n{e}");
+    assert!(!e.contains("MPI_ABORT"), "no rank aborts the others:\n{e}");
+    for f in ["ppe_failed_A.bin", "ppe_failed_b.bin", "checkpoint_000000.ckpt"] {
+        assert!(dir.join(f).is_file(), "{f} is missing");
+    }
+    let s = read_json(&dir.join("summary.json"));
+    assert_eq!(s["status"], "failed", "{s}");
+}
+
+/// The same with every fluid particle moved by up to 1e-6 l0: no answer may
+/// hinge on a particle sitting exactly on a threshold of the lattice (this
+/// start found a free-surface correction that did, through an eigensolver).
+#[test]
+fn a_perturbed_3d_tank_on_one_two_and_three_ranks_agrees() {
+    let dir = scratch("ranks_jittered_scene");
+    let text = std::fs::read_to_string(scene("hydrostatic_3d")).unwrap();
+    let at = text.find("[case]").expect("a [case] table");
+    let jittered = format!("{}[jitter]\namplitude = 1e-6\nseed = 1\n\n{}", &text[..at], &text[at..]);
+    let file = dir.join("hydrostatic_3d_jittered.toml");
+    std::fs::write(&file, jittered).unwrap();
+    agree_on_one_two_three(
+        &file,
+        &["--spacing", "0.00625", "--max-steps", "30"],
+        "hydrostatic_3d_jittered",
+        0.00625,
+    );
+}

@@ -353,7 +353,12 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
     } else {
         None
     };
-    solver.ppe.dump_dir = folder.as_ref().map(|f| f.root().to_path_buf());
+    // Every rank takes part in writing a failed system (a collective PETSc view).
+    solver.ppe.dump_dir = match (&folder, &ranks) {
+        (Some(f), _) => Some(f.root().to_path_buf()),
+        (None, Some(_)) => Some(folder_path.clone()),
+        (None, None) => None,
+    };
     let mut frames = folder.as_ref().map(Frames::new);
     let mut columns: Vec<String> = SOLVER_COLUMNS.iter().map(|s| s.to_string()).collect();
     columns.extend(
@@ -886,7 +891,25 @@ fn step_on_ranks(
     parallel::truncate(state, halo.owned);
     ranks.stats.halo += halo.len();
     ranks.stats.owned += halo.owned;
-    let mut rep = stepped?;
+    let mut rep = match stepped {
+        Ok(r) => r,
+        Err(e) => {
+            // A solve that did not converge did so on every rank (the converged
+            // reason is global): the ranks stop together. Any other error is
+            // this rank's alone, and aborts the others (main).
+            let together = e.chain().any(|c| {
+                c.downcast_ref::<crate::petsc::Error>()
+                    .is_some_and(|p| p.call == "KSPSolve" && p.code == 0)
+            });
+            return Err(if together {
+                anyhow::Error::new(parallel::Collective {
+                    message: format!("{e:#}"),
+                })
+            } else {
+                e
+            });
+        }
+    };
     // Counts over every rank's own particles.
     let mut c = [rep.free_surface_count as f64, rep.surface_kept_inside as f64];
     session.allreduce_sum(&mut c)?;
