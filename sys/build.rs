@@ -181,7 +181,7 @@ fn main() {
         "PetscObjectCompose",
         "PETSC_VIEWER_STDOUT_",
         "Vec(Create|CreateMPI|SetSizes|SetFromOptions|Destroy|Duplicate|Copy|Set|Norm|Sum|Dot|AXPY|Scale|GetArray|GetArrayRead|RestoreArray|RestoreArrayRead|GetOwnershipRange|GetLocalSize|GetSize|View|Load)",
-        "Mat(Create|SetSizes|SetType|SetFromOptions|SetUp|SetOption|SetPreallocationCOO|SetValuesCOO|SeqAIJSetPreallocationCSR|MPIAIJSetPreallocationCSR|CreateSeqAIJWithArrays|AssemblyBegin|AssemblyEnd|GetOwnershipRange|GetSize|GetLocalSize|Destroy|Mult|MultTranspose|CreateVecs|SetNullSpace|SetTransposeNullSpace|View|Load|IsSymmetric|GetInfo)",
+        "Mat(Create|SetSizes|SetType|SetFromOptions|SetUp|SetOption|SetPreallocationCOO|SetValuesCOO|SeqAIJSetPreallocationCSR|MPIAIJSetPreallocationCSR|CreateSeqAIJWithArrays|CreateMPIAIJWithSplitArrays|AssemblyBegin|AssemblyEnd|GetOwnershipRange|GetSize|GetLocalSize|Destroy|Mult|MultTranspose|CreateVecs|SetNullSpace|SetTransposeNullSpace|View|Load|IsSymmetric|GetInfo)",
         "MatNullSpace(Create|Destroy|Remove|Test)",
         "VecScatter(CreateToAll|Begin|End|Destroy)",
         "KSP(Create|Destroy|SetOperators|SetFromOptions|SetOptionsPrefix|GetOptionsPrefix|SetType|GetType|GetPC|SetUp|Solve|GetIterationNumber|GetResidualNorm|GetConvergedReason|SetInitialGuessNonzero|SetTolerances|GetTolerances|SetReusePreconditioner|SetNormType|Reset)",

@@ -138,7 +138,12 @@ impl<'s> Matrix<'s> {
     /// row, and the values. On one rank PETSc uses the arrays in place
     /// (`MatCreateSeqAIJWithArrays`, no copy): they are handed to the Mat in a
     /// `PetscContainer` and freed when PETSc destroys the Mat, however long a
-    /// KSP keeps it. On several ranks they are copied (`MatMPIAIJSetPreallocationCSR`).
+    /// KSP keeps it. On several ranks each row is split into its diagonal
+    /// block (columns this rank owns, numbered from its first row) and the
+    /// rest (global columns), and PETSc uses those arrays in place the same way
+    /// (`MatCreateMPIAIJWithSplitArrays`; `MatMPIAIJSetPreallocationCSR`
+    /// inserted the rows one by one, a copy that took a quarter of the
+    /// assembly on two ranks).
     /// Its values cannot be refilled with `set_values`.
     pub fn from_csr_values(
         session: &'s Session,
@@ -190,67 +195,107 @@ impl<'s> Matrix<'s> {
             }
         }
         let mut raw: ffi::Mat = std::ptr::null_mut();
-        if session.size() == 1 {
-            let mut arrays = Box::new(CsrArrays { row_ptr, cols, vals });
+        let arrays: Box<dyn std::any::Any> = if session.size() == 1 {
+            let mut a = Box::new(CsrArrays { row_ptr, cols, vals });
             // SAFETY: the arrays are checked above and live in the Box, which
             // the container below owns and frees only when PETSc destroys the Mat.
-            unsafe {
-                check(
-                    "MatCreateSeqAIJWithArrays",
-                    ffi::MatCreateSeqAIJWithArrays(
-                        session.comm(),
-                        n,
-                        n,
-                        arrays.row_ptr.as_mut_ptr(),
-                        arrays.cols.as_mut_ptr(),
-                        arrays.vals.as_mut_ptr(),
-                        &mut raw,
-                    ),
-                )?;
-                let m = Matrix {
-                    raw,
-                    rows: 0..local,
-                    global: local,
-                    nnz_entries: 0,
-                    session,
-                };
-                let mut container: ffi::PetscContainer = std::ptr::null_mut();
-                check(
-                    "PetscContainerCreate",
-                    ffi::PetscContainerCreate(session.comm(), &mut container),
-                )?;
-                let ptr = Box::into_raw(arrays);
-                let r = check(
-                    "PetscContainerSetPointer",
-                    ffi::PetscContainerSetPointer(container, ptr.cast()),
+            check("MatCreateSeqAIJWithArrays", unsafe {
+                ffi::MatCreateSeqAIJWithArrays(
+                    session.comm(),
+                    n,
+                    n,
+                    a.row_ptr.as_mut_ptr(),
+                    a.cols.as_mut_ptr(),
+                    a.vals.as_mut_ptr(),
+                    &mut raw,
                 )
-                .and_then(|_| {
-                    check(
-                        "PetscContainerSetUserDestroy",
-                        ffi::PetscContainerSetUserDestroy(container, Some(free_csr_arrays)),
-                    )
-                });
-                if let Err(e) = r {
-                    drop(Box::from_raw(ptr));
-                    ffi::PetscContainerDestroy(&mut container);
-                    return Err(e);
+            })?;
+            a
+        } else {
+            // This rank's first row: the rows of the ranks before it.
+            let mut counts = vec![0.0; session.size()];
+            counts[session.rank()] = local as f64;
+            session.allreduce_sum(&mut counts)?;
+            let first = counts[..session.rank()].iter().sum::<f64>() as i32;
+            let own = first..first + local as i32;
+            let mut d = CsrArrays::with_rows(local, cols.len());
+            let mut o = CsrArrays::with_rows(local, 0);
+            for r in 0..local {
+                for k in row_ptr[r] as usize..row_ptr[r + 1] as usize {
+                    let (c, v) = (cols[k], vals[k]);
+                    if own.contains(&c) {
+                        d.cols.push(c - first);
+                        d.vals.push(v);
+                    } else {
+                        o.cols.push(c);
+                        o.vals.push(v);
+                    }
                 }
-                let name = cstring("PetscObjectCompose", "mpsph_csr_arrays")?;
-                let r = check(
-                    "PetscObjectCompose",
-                    ffi::PetscObjectCompose(m.raw.cast(), name.as_ptr(), container.cast()),
-                );
-                // The Mat holds its own reference now (or, on error, the container frees the arrays).
-                ffi::PetscContainerDestroy(&mut container);
-                r?;
-                return Ok(m);
+                d.row_ptr.push(d.cols.len() as i32);
+                o.row_ptr.push(o.cols.len() as i32);
             }
+            let mut a = Box::new([d, o]);
+            let [d, o] = &mut *a;
+            // SAFETY: both blocks are built above from checked rows (columns
+            // still sorted) and live in the Box, freed with the Mat as on one rank.
+            check("MatCreateMPIAIJWithSplitArrays", unsafe {
+                ffi::MatCreateMPIAIJWithSplitArrays(
+                    session.comm(),
+                    n,
+                    n,
+                    ffi::PETSC_DETERMINE,
+                    ffi::PETSC_DETERMINE,
+                    d.row_ptr.as_mut_ptr(),
+                    d.cols.as_mut_ptr(),
+                    d.vals.as_mut_ptr(),
+                    o.row_ptr.as_mut_ptr(),
+                    o.cols.as_mut_ptr(),
+                    o.vals.as_mut_ptr(),
+                    &mut raw,
+                )
+            })?;
+            a
+        };
+        let mut m = Matrix {
+            raw,
+            rows: 0..local,
+            global: local,
+            nnz_entries: 0,
+            session,
+        };
+        // SAFETY: m.raw is the valid Mat just made; the container takes the
+        // arrays and frees them when PETSc destroys the Mat (or here, on error).
+        unsafe {
+            let mut container: ffi::PetscContainer = std::ptr::null_mut();
+            check(
+                "PetscContainerCreate",
+                ffi::PetscContainerCreate(session.comm(), &mut container),
+            )?;
+            let ptr = Box::into_raw(Box::new(arrays));
+            let r = check(
+                "PetscContainerSetPointer",
+                ffi::PetscContainerSetPointer(container, ptr.cast()),
+            )
+            .and_then(|_| {
+                check(
+                    "PetscContainerSetUserDestroy",
+                    ffi::PetscContainerSetUserDestroy(container, Some(free_csr_arrays)),
+                )
+            });
+            if let Err(e) = r {
+                drop(Box::from_raw(ptr));
+                ffi::PetscContainerDestroy(&mut container);
+                return Err(e);
+            }
+            let name = cstring("PetscObjectCompose", "mpsph_csr_arrays")?;
+            let r = check(
+                "PetscObjectCompose",
+                ffi::PetscObjectCompose(m.raw.cast(), name.as_ptr(), container.cast()),
+            );
+            // The Mat holds its own reference now (or, on error, the container frees the arrays).
+            ffi::PetscContainerDestroy(&mut container);
+            r?;
         }
-        let mut m = Matrix::create_aij(session, Some(local), false)?;
-        // SAFETY: m.raw is a valid Mat; the arrays are checked above and copied by PETSc.
-        check("MatMPIAIJSetPreallocationCSR", unsafe {
-            ffi::MatMPIAIJSetPreallocationCSR(m.raw, row_ptr.as_ptr(), cols.as_ptr(), vals.as_ptr())
-        })?;
         m.read_layout()?;
         Ok(m)
     }
@@ -353,13 +398,26 @@ struct CsrArrays {
     vals: Vec<f64>,
 }
 
+impl CsrArrays {
+    /// Empty, with room for `rows` rows and `entries` entries.
+    fn with_rows(rows: usize, entries: usize) -> CsrArrays {
+        let mut row_ptr = Vec::with_capacity(rows + 1);
+        row_ptr.push(0);
+        CsrArrays {
+            row_ptr,
+            cols: Vec::with_capacity(entries),
+            vals: Vec::with_capacity(entries),
+        }
+    }
+}
+
 /// The container's destructor: PETSc calls it when the Mat is destroyed.
 ///
 /// # Safety
 /// `ptr` is the `Box<CsrArrays>` given to `PetscContainerSetPointer`, freed once.
 unsafe extern "C" fn free_csr_arrays(ptr: *mut std::os::raw::c_void) -> ffi::PetscErrorCode {
     if !ptr.is_null() {
-        drop(Box::from_raw(ptr.cast::<CsrArrays>()));
+        drop(Box::from_raw(ptr.cast::<Box<dyn std::any::Any>>()));
     }
     0
 }
