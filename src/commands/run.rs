@@ -611,6 +611,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
             Some(e.context(format!("the run stopped{saved}{ck}")))
         }
     };
+    let owned_now = state.len();
     if distributed && root {
         state = std::mem::take(&mut whole);
     }
@@ -621,7 +622,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
     }
     // Collective: every rank takes part.
     let division = match &ranks {
-        Some(rk) => Some(rk.report(session, step)?),
+        Some(rk) => Some(rk.report(session, step, owned_now)?),
         None => None,
     };
     if !measures {
@@ -847,11 +848,13 @@ impl Ranks {
     }
 
     /// The summary's account of the division (sums over the ranks).
-    fn report(&self, session: &Session, steps: usize) -> Result<serde_json::Value> {
+    fn report(&self, session: &Session, steps: usize, owned_now: usize) -> Result<serde_json::Value> {
         let s = &self.stats;
         let mut v = [s.halo as f64, s.owned as f64, s.moved as f64];
         session.allreduce_sum(&mut v)?;
-        let mut w = [s.worst_imbalance];
+        // Peak memory: the largest rank's, and the largest per particle it owns.
+        let rss = peak_rss_bytes().unwrap_or(0) as f64;
+        let mut w = [s.worst_imbalance, rss, rss / owned_now.max(1) as f64];
         session.allreduce_max(&mut w)?;
         Ok(serde_json::json!({
             "halo_radii": parallel::HALO_RADII,
@@ -860,6 +863,8 @@ impl Ranks {
             "rebalances": s.rebalances,
             "rebalance_above": REBALANCE_ABOVE,
             "worst_imbalance": w[0],
+            "peak_rss_bytes_max_rank": w[1],
+            "peak_rss_bytes_per_owned_particle_max_rank": w[2],
         }))
     }
 }
