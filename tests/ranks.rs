@@ -42,6 +42,12 @@ fn run_on(ranks: usize, scene_file: &Path, extra: &[&str], tag: &str) -> (VtuDat
     (read_vtu(&dir.join(last)).unwrap(), s)
 }
 
+/// The largest of `d` and its index.
+fn largest(d: impl Iterator<Item = f64>) -> (f64, usize) {
+    d.enumerate()
+        .fold((0.0, 0), |m, (i, v)| if v > m.0 { (v, i) } else { m })
+}
+
 /// Two states particle by particle: positions to 1e-7 l0, velocities to
 /// 1e-7 of the velocity scale, pressures to 1e-7 of the largest (module doc).
 fn same_state(a: &VtuData, b: &VtuData, what: &str, l0: f64) {
@@ -52,24 +58,9 @@ fn same_state(a: &VtuData, b: &VtuData, what: &str, l0: f64) {
     {
         let b = &b.particles;
         assert_eq!(a.id, b.id, "{what}: another set of particles");
-        let (dx, wx) =
-            a.x.iter()
-                .zip(&b.x)
-                .enumerate()
-                .map(|(i, (x, y))| ((x - y).norm(), i))
-                .fold((0.0, 0), |m, d| if d.0 > m.0 { d } else { m });
-        let (du, wu) =
-            a.u.iter()
-                .zip(&b.u)
-                .enumerate()
-                .map(|(i, (x, y))| ((x - y).norm(), i))
-                .fold((0.0, 0), |m, d| if d.0 > m.0 { d } else { m });
-        let (dp, worst) =
-            a.p.iter()
-                .zip(&b.p)
-                .enumerate()
-                .map(|(i, (x, y))| ((x - y).abs(), i))
-                .fold((0.0, 0), |m, d| if d.0 > m.0 { d } else { m });
+        let (dx, wx) = largest(a.x.iter().zip(&b.x).map(|(x, y)| (x - y).norm()));
+        let (du, wu) = largest(a.u.iter().zip(&b.u).map(|(x, y)| (x - y).norm()));
+        let (dp, worst) = largest(a.p.iter().zip(&b.p).map(|(x, y)| (x - y).abs()));
         // The velocity scale of the time step: the flow's, or √(g l0) at rest.
         let u_max = a.u.iter().map(|u| u.norm()).fold(0.0, f64::max).max((9.81 * l0).sqrt());
         assert!(

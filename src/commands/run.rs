@@ -417,10 +417,10 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
     let wall0 = Instant::now();
     let setup_seconds = wall0.duration_since(t_run).as_secs_f64();
     // Every particle in id order, on rank 0, when the ranks divide them.
-    let mut whole = match &ranks {
-        Some(_) => parallel::gather(session, &state, total)?.unwrap_or_default(),
-        None => Particles::default(),
-    };
+    let mut whole = Particles::default();
+    if let Some(rk) = ranks.as_mut() {
+        rk.gatherer.gather(session, &state, total, &mut whole)?;
+    }
     let distributed = ranks.is_some();
     // Measurements run where every particle is: the one rank, or rank 0.
     let measures = root || !distributed;

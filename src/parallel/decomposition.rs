@@ -53,12 +53,12 @@ impl Decomposition {
             };
         }
         let mut parts = vec![Part { lo, hi }; session.size()];
-        let mut members: Vec<u32> = (0..x.len() as u32).collect();
+        let members: Vec<u32> = (0..x.len() as u32).collect();
         let tree = split(
             session,
             domain,
             x,
-            &mut members,
+            members,
             Part { lo, hi },
             0..session.size(),
             &mut parts,
@@ -81,12 +81,11 @@ impl Decomposition {
             match node {
                 Node::Leaf(r) => return *r,
                 Node::Cut { axis, at, below, above } => {
-                    let mut c = x[*axis];
-                    if self.domain.periodic[*axis] {
-                        let (a, l) = (self.domain.lo[*axis], self.domain.length()[*axis]);
-                        c = a + (c - a).rem_euclid(l);
-                    }
-                    node = if c < *at { below } else { above };
+                    node = if wrapped(&self.domain, x[*axis], *axis) < *at {
+                        below
+                    } else {
+                        above
+                    };
                 }
             }
         }
@@ -142,12 +141,21 @@ impl Decomposition {
     }
 }
 
+/// Coordinate `c` along `axis`, put back in the box if the axis is periodic.
+fn wrapped(domain: &Domain, c: f64, axis: usize) -> f64 {
+    if domain.periodic[axis] {
+        domain.lo[axis] + (c - domain.lo[axis]).rem_euclid(domain.length()[axis])
+    } else {
+        c
+    }
+}
+
 /// Cuts `part` (holding the local particles `members`) for `ranks`.
 fn split(
     session: &Session,
     domain: &Domain,
     x: &[Vec3],
-    members: &mut Vec<u32>,
+    members: Vec<u32>,
     part: Part,
     ranks: std::ops::Range<usize>,
     parts: &mut [Part],
@@ -168,13 +176,10 @@ fn split(
     let (a, b) = clip(axis);
     let width = (b - a) / BINS as f64;
     let bin = |c: f64| (((c - a) / width).floor().max(0.0) as usize).min(BINS - 1);
+    let coordinate = |i: u32| wrapped(domain, x[i as usize][axis], axis);
     let mut hist = vec![0.0; BINS];
-    for &i in members.iter() {
-        let mut c = x[i as usize][axis];
-        if domain.periodic[axis] {
-            c = domain.lo[axis] + (c - domain.lo[axis]).rem_euclid(domain.length()[axis]);
-        }
-        hist[bin(c)] += 1.0;
+    for &i in &members {
+        hist[bin(coordinate(i))] += 1.0;
     }
     session.allreduce_sum(&mut hist)?;
     let total: f64 = hist.iter().sum();
@@ -196,18 +201,10 @@ fn split(
     let (mut lower, mut upper) = (part.clone(), part);
     lower.hi[axis] = at;
     upper.lo[axis] = at;
-    let wrapped = |i: u32| {
-        let mut c = x[i as usize][axis];
-        if domain.periodic[axis] {
-            c = domain.lo[axis] + (c - domain.lo[axis]).rem_euclid(domain.length()[axis]);
-        }
-        c
-    };
-    let (mut below, mut above): (Vec<u32>, Vec<u32>) = members.iter().partition(|&&i| wrapped(i) < at);
+    let (below, above): (Vec<u32>, Vec<u32>) = members.into_iter().partition(|&i| coordinate(i) < at);
     let mid = ranks.start + below_ranks;
-    let lo_node = split(session, domain, x, &mut below, lower, ranks.start..mid, parts)?;
-    let hi_node = split(session, domain, x, &mut above, upper, mid..ranks.end, parts)?;
-    members.clear();
+    let lo_node = split(session, domain, x, below, lower, ranks.start..mid, parts)?;
+    let hi_node = split(session, domain, x, above, upper, mid..ranks.end, parts)?;
     Ok(Node::Cut {
         axis,
         at,

@@ -227,14 +227,6 @@ impl Gatherer {
     }
 }
 
-/// Every rank's particles on rank 0, in id order (ids are `0..total`);
-/// `None` on the other ranks.
-pub fn gather(session: &Session, state: &Particles, total: usize) -> Result<Option<Particles>> {
-    let mut out = Particles::default();
-    Gatherer::default().gather(session, state, total, &mut out)?;
-    Ok((session.rank() == 0).then_some(out))
-}
-
 /// Of `all` (every particle, as every rank builds it), the ones `decomp`
 /// gives to this rank, in id order.
 pub fn owned_part(session: &Session, decomp: &Decomposition, all: &Particles) -> Particles {

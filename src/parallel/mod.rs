@@ -14,14 +14,14 @@
 //! owners (a second, one-value exchange). After the step the halo is
 //! dropped and particles that crossed into another part move there
 //! ([`migrate`]). Output and measurements gather every particle onto rank 0
-//! in id order ([`gather`]): files and checkpoints do not depend on the
+//! in id order ([`Gatherer`]): files and checkpoints do not depend on the
 //! number of ranks.
 
 pub mod decomposition;
 pub mod exchange;
 
 pub use decomposition::Decomposition;
-pub use exchange::{gather, gather_values, migrate, owned_part, truncate, Gatherer, Halo};
+pub use exchange::{gather_values, migrate, owned_part, truncate, Gatherer, Halo};
 
 /// Halo depth in search radii: the stages chained before the pressure solve
 /// (density and free surface → unknowns of the neighbours → their PPE

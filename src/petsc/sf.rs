@@ -190,35 +190,46 @@ impl<'s> StarForest<'s> {
     /// Copies every root's block to its leaves.
     pub fn bcast(&self, block: usize, roots: &[f64], leaves: &mut [f64]) -> Result<()> {
         self.lengths("PetscSFBcastBegin", block, roots.len(), leaves.len())?;
-        let unit = BlockType::new(block)?;
-        let (r, l) = (roots.as_ptr() as *const c_void, leaves.as_mut_ptr() as *mut c_void);
-        // SAFETY: buffers of the checked lengths, alive across Begin and End.
-        unsafe {
-            let op = ffi::mpsph_mpi_replace();
-            check(
-                "PetscSFBcastBegin",
-                ffi::PetscSFBcastBegin(self.raw, unit.raw, r, l, op),
-            )?;
-            check("PetscSFBcastEnd", ffi::PetscSFBcastEnd(self.raw, unit.raw, r, l, op))
-        }
+        let ops = [
+            ("PetscSFBcastBegin", ffi::PetscSFBcastBegin as SfOp),
+            ("PetscSFBcastEnd", ffi::PetscSFBcastEnd as SfOp),
+        ];
+        self.replace(ops, block, roots, leaves)
     }
 
     /// Copies every leaf's block to its root (each root with at most one leaf).
     pub fn reduce_replace(&self, block: usize, leaves: &[f64], roots: &mut [f64]) -> Result<()> {
         self.lengths("PetscSFReduceBegin", block, roots.len(), leaves.len())?;
+        let ops = [
+            ("PetscSFReduceBegin", ffi::PetscSFReduceBegin as SfOp),
+            ("PetscSFReduceEnd", ffi::PetscSFReduceEnd as SfOp),
+        ];
+        self.replace(ops, block, leaves, roots)
+    }
+
+    /// A begin/end pair moving `from` into `to` with `MPI_REPLACE`.
+    fn replace(&self, ops: [(&'static str, SfOp); 2], block: usize, from: &[f64], to: &mut [f64]) -> Result<()> {
         let unit = BlockType::new(block)?;
-        let (l, r) = (leaves.as_ptr() as *const c_void, roots.as_mut_ptr() as *mut c_void);
-        // SAFETY: buffers of the checked lengths, alive across Begin and End.
+        let (f, t) = (from.as_ptr() as *const c_void, to.as_mut_ptr() as *mut c_void);
+        // SAFETY: buffers of the lengths the callers checked, alive across begin and end.
         unsafe {
             let op = ffi::mpsph_mpi_replace();
-            check(
-                "PetscSFReduceBegin",
-                ffi::PetscSFReduceBegin(self.raw, unit.raw, l, r, op),
-            )?;
-            check("PetscSFReduceEnd", ffi::PetscSFReduceEnd(self.raw, unit.raw, l, r, op))
+            for (call, sf_op) in ops {
+                check(call, sf_op(self.raw, unit.raw, f, t, op))?;
+            }
         }
+        Ok(())
     }
 }
+
+/// `PetscSFBcastBegin` and its kin: (forest, unit, from, to, op).
+type SfOp = unsafe extern "C" fn(
+    ffi::PetscSF,
+    ffi::MPI_Datatype,
+    *const c_void,
+    *mut c_void,
+    ffi::MPI_Op,
+) -> ffi::PetscErrorCode;
 
 impl Drop for StarForest<'_> {
     fn drop(&mut self) {
