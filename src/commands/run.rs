@@ -72,8 +72,8 @@ pub struct RunArgs {
     /// (exercises the escape detection end to end; not for production runs).
     #[arg(long, hide = true, value_name = "STEP")]
     pub inject_escape_after: Option<usize>,
-    /// Test hook: on several ranks, inject into the lowest-id fluid particle
-    /// of this rank (default: the lowest-id fluid particle of the run).
+    /// Test hook: inject into the lowest-id fluid particle of this rank
+    /// (default: the lowest-id fluid particle of the run).
     #[arg(long, hide = true, value_name = "RANK")]
     pub inject_on_rank: Option<usize>,
 }
@@ -461,30 +461,21 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         };
         t += dt;
         step += 1;
-        if let Some(rk) = ranks.as_mut() {
-            // Particles inside a wall, by id (indices are this rank's), then
-            // the new owners, and every particle on rank 0.
+        if ranks.is_some() {
+            // Particles inside a wall, by id (indices are this rank's).
             rep.inside_wall = inside_wall_ids(session, &state, &rep.inside_wall, total)?;
-            // The test hooks hit the particle where it lives, before it is gathered.
-            for (after, escape) in [(args.inject_escape_after, true), (args.inject_nan_after, false)] {
-                if after == Some(step) {
-                    inject_on_owner(session, &mut state, args.inject_on_rank, escape, &solver.domain)?;
-                }
+        }
+        // The test hooks hit the particle where it lives, before it is gathered.
+        for (after, escape) in [(args.inject_escape_after, true), (args.inject_nan_after, false)] {
+            if after == Some(step) {
+                inject_on_owner(session, &mut state, args.inject_on_rank, escape, &solver.domain)?;
             }
+        }
+        if let Some(rk) = ranks.as_mut() {
+            // The new owners, and every particle on rank 0.
             rk.stats.moved += parallel::migrate(session, &rk.decomp, &mut state)?;
             rk.rebalance(session, &solver.domain, &mut state)?;
             rk.gatherer.gather(session, &state, total, &mut whole)?;
-        }
-        let view_mut = if distributed { &mut whole } else { &mut state };
-        if !distributed && args.inject_escape_after == Some(step) {
-            if let Some(i) = view_mut.kind.iter().position(|&k| k == Kind::Fluid) {
-                view_mut.x[i].x = solver.domain.hi.x + 1.0;
-            }
-        }
-        if !distributed && args.inject_nan_after == Some(step) {
-            if let Some(i) = view_mut.kind.iter().position(|&k| k == Kind::Fluid) {
-                view_mut.p[i] = f64::NAN;
-            }
         }
         let here = if distributed { &whole } else { &state };
         let checked = if measures {
@@ -938,9 +929,9 @@ fn inside_wall_ids(session: &Session, state: &Particles, inside: &[usize], total
     Ok(all.map_or_else(Vec::new, |a| (0..total).filter(|&k| a[k] == 1.0).collect()))
 }
 
-/// The failure hooks on several ranks: the lowest-id fluid particle of rank
-/// `on` (or of the whole run) is moved out of the domain or given a NaN
-/// pressure, by the rank that owns it.
+/// The failure hooks: the lowest-id fluid particle of rank `on` (or of the
+/// whole run) is moved out of the domain or given a NaN pressure, by the
+/// rank that owns it.
 fn inject_on_owner(
     session: &Session,
     state: &mut Particles,
