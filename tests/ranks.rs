@@ -107,6 +107,15 @@ fn agree_on_one_two_three(scene_file: &Path, extra: &[&str], tag: &str, l0: f64)
     summaries
 }
 
+/// On 2 and 3 ranks (the summaries after the one-rank run's) some particle
+/// moved to another rank during the run.
+fn particles_crossed_cuts(summaries: &[serde_json::Value]) {
+    for (k, s) in summaries.iter().enumerate().skip(1) {
+        let moved = s["ranks_division"]["moved_per_step"].as_f64().unwrap();
+        assert!(moved > 0.0, "{} ranks: no particle crossed a cut", k + 1);
+    }
+}
+
 /// The dam break (MPS, free surface, collisions, walls): particles cross
 /// the cuts as the column collapses, so crossing keeps ids and fields.
 #[test]
@@ -118,10 +127,7 @@ fn dam_break_on_one_two_and_three_ranks_agree() {
         "dam_break",
         l0,
     );
-    for (k, s) in s.iter().enumerate().skip(1) {
-        let moved = s["ranks_division"]["moved_per_step"].as_f64().unwrap();
-        assert!(moved > 0.0, "{} ranks: no particle crossed a cut in 50 steps", k + 1);
-    }
+    particles_crossed_cuts(&s);
 }
 
 /// The hydrostatic tank (the free surface at rest, gravity in the pressure).
@@ -145,10 +151,7 @@ fn periodic_taylor_green_on_one_two_and_three_ranks_agree() {
         "taylor_green",
         0.025,
     );
-    for (k, s) in s.iter().enumerate().skip(1) {
-        let moved = s["ranks_division"]["moved_per_step"].as_f64().unwrap();
-        assert!(moved > 0.0, "{} ranks: no particle crossed a cut in 50 steps", k + 1);
-    }
+    particles_crossed_cuts(&s);
 }
 
 /// The 3D hydrostatic tank: cuts across a 3D box.

@@ -377,12 +377,7 @@ impl<'s> Projection<'s> {
 
     /// The largest fluid speed of the first `owned` particles of `state`, over every rank.
     fn global_max_speed(&self, state: &Particles, owned: usize) -> f64 {
-        let mut u = [state.u[..owned]
-            .iter()
-            .zip(&state.kind)
-            .filter(|(_, &k)| k == Kind::Fluid)
-            .map(|(u, _)| u.norm())
-            .fold(0.0, f64::max)];
+        let mut u = [fluid_speed_max(&state.u[..owned], &state.kind[..owned])];
         if self.session.size() > 1 {
             // A failed reduction is an MPI failure: NaN makes the step fail loudly.
             if self.session.allreduce_max(&mut u).is_err() {
@@ -941,10 +936,13 @@ fn pressure_pairs<'a>(walls: bool, pressure: &'a PairList, all: &'a PairList) ->
 
 /// Largest fluid speed.
 pub fn max_speed(state: &Particles) -> f64 {
-    state
-        .u
-        .iter()
-        .zip(&state.kind)
+    fluid_speed_max(&state.u, &state.kind)
+}
+
+/// Largest `|u|` over the fluid particles of `(u, kind)`.
+fn fluid_speed_max(u: &[Vec3], kind: &[Kind]) -> f64 {
+    u.iter()
+        .zip(kind)
         .filter(|(_, &k)| k == Kind::Fluid)
         .map(|(u, _)| u.norm())
         .fold(0.0, f64::max)
