@@ -11,7 +11,8 @@
 //! of the scenes without walls in a random order first (the cost of an order
 //! that no longer follows space); the work–precision Taylor–Green scene
 //! (`taylor_green_isph.toml`: ISPH, renormalised, CG + ICC) last, at 10⁴ and 10⁵; `MPSPH_BENCH_FILTER=3d` runs only the
-//! scenes whose file name contains the text.
+//! scenes whose file name contains the text; `MPSPH_BENCH_SORT_EVERY_ROW=1`
+//! sorts every PPE row afresh each step (the rows' recorded order unused).
 
 use mpsph::petsc::Session;
 use mpsph::scene::{self, Scene};
@@ -44,6 +45,7 @@ fn main() {
     mpsph::threads::init(None, session.size()).expect("threads");
     let filter = std::env::var("MPSPH_BENCH_FILTER").unwrap_or_default();
     let shuffle = std::env::var_os("MPSPH_BENCH_SHUFFLE").is_some();
+    let no_row_order = std::env::var_os("MPSPH_BENCH_SORT_EVERY_ROW").is_some();
     let cases = [
         ("hydrostatic_3d.toml", 0.0025, 10),
         ("hydrostatic_3d.toml", 0.00125, 5),
@@ -85,6 +87,7 @@ fn main() {
             state.permute(&random_order(state.len()));
         }
         let mut p = Projection::new(&session, &s, &setup).expect("solver");
+        p.ppe.reuse_row_order = !no_row_order;
         // One untimed step first: the first AMG setup and the first neighbour
         // search are set-up costs (the hierarchy is then reused while the
         // iterations stay low), not the cost of a step.

@@ -19,7 +19,10 @@ use crate::petsc::{Ksp, KspConfig, Matrix, NullSpace, Session, SolveStats};
 use anyhow::{Context, Result};
 use rayon::prelude::*;
 use std::path::PathBuf;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicU8, Ordering};
+
+/// In a row's recorded order: a slot that holds no entry.
+const NO_ENTRY: u8 = u8::MAX;
 
 /// A particle's row while the matrix is built: entries counted, the next
 /// slot, `Σ L_ij` plus the compressibility term, `Σ L_ij φ_j` over known
@@ -64,6 +67,9 @@ pub struct PpeReport {
     pub pc_rebuilt: bool,
     /// Seconds spent building the CSR arrays and the PETSc matrix.
     pub assembly_seconds: f64,
+    /// Rows whose entries came in the order of the last matrix's row of the
+    /// same number: merged through its recorded order, without a sort.
+    pub rows_in_recorded_order: usize,
 }
 
 /// One pressure Poisson system: `⟨∇²φ⟩_i = s_i` for the unknown particles,
@@ -108,6 +114,15 @@ pub struct PressureSolver<'s> {
     entry_vals: Vec<f64>,
     /// Per owned row: it has a known neighbour.
     touches_known: Vec<bool>,
+    /// The last matrix's rows as sorted (issue 10): for each slot of a row,
+    /// its place among the row's merged entries (`NO_ENTRY`: none), and
+    /// where each row's slots begin. A row of the next matrix whose slots
+    /// this order merges into strictly increasing columns is merged by it
+    /// instead of sorted (the same entries, summed in the same order).
+    order: Vec<u8>,
+    order_ptr: Vec<i32>,
+    /// Record and use the rows' order (else every row is sorted afresh).
+    pub reuse_row_order: bool,
     age: usize,
     its_after_setup: usize,
     /// The ids of this rank's rows, and the global row count, of the matrix
@@ -138,6 +153,9 @@ impl<'s> PressureSolver<'s> {
             entry_cols: Vec::new(),
             entry_vals: Vec::new(),
             touches_known: Vec::new(),
+            order: Vec::new(),
+            order_ptr: Vec::new(),
+            reuse_row_order: true,
             age: 0,
             its_after_setup: 0,
             last_unknowns: (Vec::new(), 0),
@@ -378,34 +396,58 @@ impl<'s> PressureSolver<'s> {
                 *g = start_guess[i];
                 *t = s.touches;
             });
-        // Row lengths after merging repeats, then the compact arrays.
+        // Row lengths after merging repeats, then the compact arrays. A row
+        // whose slots hold what the last matrix's row of the same number held
+        // (a step's neighbours are mostly the last step's, in the same order)
+        // is merged by that row's recorded order; any other row is sorted.
         let mut lengths = vec![0i32; local];
-        {
+        let reuse = self.reuse_row_order;
+        let mut order = vec![NO_ENTRY; if reuse { acc as usize } else { 0 }];
+        let (last_order, last_ptr) = (&self.order[..], &self.order_ptr[..]);
+        let recorded = |k: usize, slots: usize| -> Option<&[u8]> {
+            let (a, e) = (*last_ptr.get(k)? as usize, *last_ptr.get(k + 1)? as usize);
+            (reuse && e - a == slots).then(|| &last_order[a..e])
+        };
+        let reused = {
             let cols = as_atomic_i32(&mut self.entry_cols);
             let vals = as_atomic_f64(&mut self.entry_vals);
+            let order = as_atomic_u8(&mut order);
             lengths
                 .par_iter_mut()
                 .enumerate()
                 .with_min_len(MIN_PARTICLES_PER_TASK)
-                .for_each_init(
+                .map_init(
                     || (Vec::<u64>::new(), Vec::<(i32, f64)>::new()),
                     |(keys, merged), (k, len)| {
                         let (a, e) = (row_ptr[k] as usize, row_ptr[k + 1] as usize);
                         cols[a].store((first + k) as i32, Ordering::Relaxed);
                         vals[a].store(diagonal[k].to_bits(), Ordering::Relaxed);
-                        keys.clear();
-                        keys.extend((a..e).filter_map(|x| {
-                            let c = cols[x].load(Ordering::Relaxed);
-                            (c >= 0).then(|| ((c as u64) << 32) | (x - a) as u64)
-                        }));
-                        keys.sort_unstable();
-                        merged.clear();
-                        for key in keys.iter() {
-                            let x = a + (key & 0xffff_ffff) as usize;
-                            let (c, v) = ((key >> 32) as i32, f64::from_bits(vals[x].load(Ordering::Relaxed)));
-                            match merged.last_mut() {
-                                Some((last, sum)) if *last == c => *sum += v,
-                                _ => merged.push((c, v)),
+                        let col = |x: usize| cols[x].load(Ordering::Relaxed);
+                        let val = |x: usize| f64::from_bits(vals[x].load(Ordering::Relaxed));
+                        let by_record = recorded(k, e - a).is_some_and(|o| merge_in_order(o, a, col, val, merged));
+                        if by_record {
+                            for (x, &o) in (a..e).zip(recorded(k, e - a).unwrap_or_default()) {
+                                order[x].store(o, Ordering::Relaxed);
+                            }
+                        } else {
+                            keys.clear();
+                            keys.extend((a..e).filter_map(|x| {
+                                let c = col(x);
+                                (c >= 0).then(|| ((c as u64) << 32) | (x - a) as u64)
+                            }));
+                            keys.sort_unstable();
+                            merged.clear();
+                            for key in keys.iter() {
+                                let x = a + (key & 0xffff_ffff) as usize;
+                                let (c, v) = ((key >> 32) as i32, val(x));
+                                match merged.last_mut() {
+                                    Some((last, sum)) if *last == c => *sum += v,
+                                    _ => merged.push((c, v)),
+                                }
+                                // A row of 255 slots or more is not recorded (sorted next time).
+                                if reuse && e - a < NO_ENTRY as usize {
+                                    order[x].store((merged.len() - 1) as u8, Ordering::Relaxed);
+                                }
                             }
                         }
                         for (x, &(c, v)) in (a..).zip(merged.iter()) {
@@ -413,8 +455,14 @@ impl<'s> PressureSolver<'s> {
                             vals[x].store(v.to_bits(), Ordering::Relaxed);
                         }
                         *len = merged.len() as i32;
+                        usize::from(by_record)
                     },
-                );
+                )
+                .sum::<usize>()
+        };
+        if reuse {
+            self.order = order;
+            self.order_ptr.clone_from(&row_ptr);
         }
         let nonzeros: usize = lengths.iter().map(|&l| l as usize).sum();
         let mut cols = Vec::with_capacity(nonzeros);
@@ -536,6 +584,7 @@ impl<'s> PressureSolver<'s> {
             stats,
             pc_rebuilt: rebuild,
             assembly_seconds,
+            rows_in_recorded_order: reused,
         })
     }
 
@@ -634,6 +683,48 @@ fn pin_floating_groups(
     count
 }
 
+/// Merges the slots `a..a + order.len()` of a row (columns `col(x)`, −1 for
+/// an unused slot, values `val(x)`) into `merged` by a recorded `order`, if
+/// that order fits them: every used slot has a place, the slots of a place
+/// share its column, every place is filled and the places' columns strictly
+/// increase. Then `merged` is what sorting the slots by column and summing
+/// repeats in slot order gives, to the bit (`0 + v = v`: no entry is −0).
+fn merge_in_order(
+    order: &[u8],
+    a: usize,
+    col: impl Fn(usize) -> i32,
+    val: impl Fn(usize) -> f64,
+    merged: &mut Vec<(i32, f64)>,
+) -> bool {
+    merged.clear();
+    for (x, &o) in (a..).zip(order) {
+        let c = col(x);
+        match (c >= 0, o == NO_ENTRY) {
+            (false, true) => continue,
+            (true, false) => {}
+            _ => return false,
+        }
+        let o = o as usize;
+        if o >= merged.len() {
+            merged.resize(o + 1, (-1, 0.0));
+        }
+        let place = &mut merged[o];
+        if place.0 >= 0 && place.0 != c {
+            return false;
+        }
+        place.0 = c;
+        place.1 += val(x);
+    }
+    merged.first().is_some_and(|m| m.0 >= 0) && merged.windows(2).all(|w| w[1].0 > w[0].0)
+}
+
+/// `&mut [u8]` as atomics, as `crate::pair_list::as_atomic_i32`.
+fn as_atomic_u8(v: &mut [u8]) -> &[AtomicU8] {
+    // SAFETY: AtomicU8 has the size and alignment of u8, and the exclusive
+    // borrow keeps every other access out while the view lives.
+    unsafe { &*(v as *mut [u8] as *const [AtomicU8]) }
+}
+
 /// `w` quoted for a POSIX shell when it holds anything but plain characters.
 fn shell_word(w: &str) -> String {
     let plain = |c: char| c.is_ascii_alphanumeric() || "-_.,/:=+@%".contains(c);
@@ -646,7 +737,43 @@ fn shell_word(w: &str) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::{pin_floating_groups, shell_word};
+    use super::{merge_in_order, pin_floating_groups, shell_word, NO_ENTRY};
+
+    /// Sort by column, repeats summed in slot order: what a fresh row gives.
+    fn sorted(cols: &[i32], vals: &[f64]) -> Vec<(i32, f64)> {
+        let mut keyed: Vec<(i32, usize)> = (0..cols.len())
+            .filter(|&x| cols[x] >= 0)
+            .map(|x| (cols[x], x))
+            .collect();
+        keyed.sort_unstable();
+        let mut out: Vec<(i32, f64)> = Vec::new();
+        for (c, x) in keyed {
+            match out.last_mut() {
+                Some((last, sum)) if *last == c => *sum += vals[x],
+                _ => out.push((c, vals[x])),
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn a_recorded_order_merges_only_the_rows_it_fits() {
+        // Slots: the diagonal (column 5), 7, unused, 2, 7 again.
+        let cols = [5, 7, -1, 2, 7];
+        let vals = [4.0, -1.0, 9.0, -0.5, -0.25];
+        let order = [1, 2, NO_ENTRY, 0, 2];
+        let mut merged = Vec::new();
+        let merge = |c: &[i32], o: &[u8], m: &mut Vec<(i32, f64)>| merge_in_order(o, 0, |x| c[x], |x| vals[x], m);
+        assert!(merge(&cols, &order, &mut merged));
+        assert_eq!(merged, sorted(&cols, &vals));
+        // Neighbours that swapped places, a slot used that was not, an unused
+        // slot that was used, a repeat that is no longer one: sorted afresh.
+        for other in [[5, 2, -1, 7, 7], [5, 7, 3, 2, 7], [5, -1, -1, 2, 7], [5, 7, -1, 2, 8]] {
+            assert!(!merge(&other, &order, &mut merged), "{other:?} merged by {order:?}");
+        }
+        // Another row of the same columns in the same slots: merged alike.
+        assert!(merge(&[5, 7, -1, 2, 7], &order, &mut merged));
+    }
 
     #[test]
     fn a_group_no_known_value_reaches_is_pinned_and_the_rest_is_untouched() {
