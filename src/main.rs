@@ -106,6 +106,11 @@ fn with_petsc(
             session.abort(1);
         }
     }
+    if session.size() > 1 {
+        // No rank leaves before rank 0 has written everything: mpirun ends the
+        // whole job (SIGTERM, then SIGKILL) once one rank exits with an error.
+        session.barrier()?;
+    }
     if session.rank() == 0 {
         for o in session.unused_options()? {
             eprintln!("WARNING: PETSc option `{o}` was given but never used (misspelt, or for a solver this run does not have)");
@@ -158,11 +163,10 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            // 128 + SIGINT, as a shell reports a job stopped by Ctrl-C.
-            if e.downcast_ref::<commands::run::Interrupted>().is_some() {
-                ExitCode::from(130)
-            } else {
-                ExitCode::FAILURE
+            // 128 + the signal, as a shell reports a job a signal stopped.
+            match e.downcast_ref::<commands::run::Interrupted>() {
+                Some(i) => ExitCode::from((128 + i.signal).clamp(0, 255) as u8),
+                None => ExitCode::FAILURE,
             }
         }
     }

@@ -17,6 +17,7 @@ pub mod common;
 use common::*;
 use mpsph::output::{read_vtu, Pvd, VtuData};
 use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
 
 fn scene(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -128,6 +129,29 @@ fn dam_break_on_one_two_and_three_ranks_agree() {
         l0,
     );
     particles_crossed_cuts(&s);
+}
+
+/// The same dam break cut again whenever the ranks' counts differ
+/// (`--rebalance-above 1`): new cuts in the middle of the run, each a
+/// migration of whole parts of the domain, change nothing in the answer.
+#[test]
+fn a_dam_break_cut_again_during_the_run_agrees_with_one_rank() {
+    let l0 = 0.0073;
+    let s = agree_on_one_two_three(
+        &scene("dam_break"),
+        &["--spacing", "0.0073", "--max-steps", "50", "--rebalance-above", "1"],
+        "dam_break_rebalanced",
+        l0,
+    );
+    for (k, s) in s.iter().enumerate().skip(1) {
+        let d = &s["ranks_division"];
+        assert_eq!(d["rebalance_above"].as_f64(), Some(1.0), "{d}");
+        assert!(
+            d["rebalances"].as_u64().unwrap() > 0,
+            "{} ranks: never cut again: {d}",
+            k + 1
+        );
+    }
 }
 
 /// The hydrostatic tank (the free surface at rest, gravity in the pressure).
@@ -276,4 +300,154 @@ fn a_perturbed_3d_tank_on_one_two_and_three_ranks_agrees() {
         "hydrostatic_3d_jittered",
         0.00625,
     );
+}
+
+/// The ranks `mpirun` (process `launcher`) started: (rank, process id).
+fn ranks_of(launcher: u32) -> Vec<(usize, u32)> {
+    let mut found = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+            continue;
+        };
+        // The parent's id is the second field after the parenthesised name.
+        let ppid = stat
+            .rsplit_once(')')
+            .and_then(|(_, r)| r.split_whitespace().nth(1)?.parse::<u32>().ok());
+        if ppid != Some(launcher) {
+            continue;
+        }
+        let Ok(env) = std::fs::read(format!("/proc/{pid}/environ")) else {
+            continue;
+        };
+        let rank = env.split(|&b| b == 0).find_map(|v| {
+            std::str::from_utf8(v)
+                .ok()?
+                .strip_prefix("OMPI_COMM_WORLD_RANK=")?
+                .parse()
+                .ok()
+        });
+        if let Some(r) = rank {
+            found.push((r, pid));
+        }
+    }
+    found.sort_unstable();
+    found
+}
+
+/// A stop asked by a signal under `mpirun` (issue 12): SIGUSR1 to mpirun,
+/// which forwards it to every rank at once; Ctrl-C to mpirun (SIGINT), which
+/// waits `odls_base_sigkill_timeout` seconds (1 by default, 5 here), sends
+/// every rank a SIGTERM and as long again later a SIGKILL; SIGTERM to rank 1
+/// alone (the ranks learn of it through the step's reduction). Each
+/// time both ranks stop after the same step, rank 0 writes one checkpoint
+/// and a frame of it, and a restart from it on two ranks reaches the
+/// unbroken run's state.
+#[test]
+fn a_signal_under_mpirun_stops_every_rank_after_one_step_with_one_checkpoint() {
+    // The built-in dam break (a/40): long enough to be stopped on its way.
+    let l0 = 0.00365;
+    let base = ["run", "--quiet", "--out"];
+    for (how, signal, named) in [
+        ("usr1", "-USR1", "SIGUSR1"),
+        ("ctrl_c", "-INT", "SIGTERM"),
+        ("rank1", "-TERM", "SIGTERM"),
+    ] {
+        let dir = scratch(&format!("ranks_signal_{how}"));
+        let out = dir.join("run");
+        let child = mpirun_direct(2, &["--mca", "odls_base_sigkill_timeout", "5"])
+            .args(base)
+            .arg(&out)
+            .args(["--", "-ksp_rtol", "1e-12"])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let t0 = Instant::now();
+        while std::fs::read_to_string(out.join("timeseries.csv")).map_or(0, |s| s.lines().count()) < 4 {
+            assert!(t0.elapsed() < Duration::from_secs(60), "{how}: the run did not start");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let target = match how {
+            "rank1" => {
+                let ranks = ranks_of(child.id());
+                assert_eq!(ranks.len(), 2, "{how}: mpirun's ranks: {ranks:?}");
+                ranks[1].1
+            }
+            _ => child.id(),
+        };
+        let st = std::process::Command::new("kill")
+            .args([signal, &target.to_string()])
+            .status()
+            .unwrap();
+        assert!(st.success(), "{how}: kill {signal} {target}");
+        let o = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success(),
+            "{how}: an interrupted run must not report success:\n{err}"
+        );
+        // Every rank says where it stopped: the same step (a rank's line may be
+        // cut when mpirun ends the job once rank 0 has left); rank 0 names
+        // the checkpoint.
+        let said = format!("interrupted ({named}) after step ");
+        let steps: Vec<u64> = err
+            .match_indices(&said)
+            .filter_map(|(k, _)| err[k + said.len()..].split(' ').next()?.parse().ok())
+            .collect();
+        assert!(!steps.is_empty(), "{how}: no report:\n{err}");
+        assert!(
+            steps.iter().all(|&s| s == steps[0]),
+            "{how}: the ranks stopped after different steps:\n{err}"
+        );
+        assert_eq!(
+            err.matches("; checkpoint ").count(),
+            1,
+            "{how}: one checkpoint named:\n{err}"
+        );
+        assert!(!err.contains("MPI_ABORT"), "{how}: no rank aborts the others:\n{err}");
+        let ck: Vec<_> = std::fs::read_dir(&out)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|e| e == "ckpt"))
+            .collect();
+        assert_eq!(ck.len(), 1, "{how}: one checkpoint: {ck:?}");
+        let step = steps[0];
+        assert!(ck[0].ends_with(format!("checkpoint_{step:06}.ckpt")), "{how}: {ck:?}");
+        let pvd = Pvd::read(&out.join("frames.pvd")).unwrap();
+        let frame = read_vtu(&out.join(&pvd.entries().last().unwrap().1)).unwrap();
+        assert_eq!(frame.step, step, "{how}: the frame written on the way out");
+        // The run goes on from the checkpoint as if it had not stopped.
+        let until = (step + 40).to_string();
+        let resumed = dir.join("resumed");
+        let (ok, o, e) = run(mpirun(2)
+            .args(["run", "--restart"])
+            .arg(&ck[0])
+            .args(["--max-steps", &until, "--quiet", "--out"])
+            .arg(&resumed)
+            .args(["--", "-ksp_rtol", "1e-12"]));
+        assert!(ok, "{how}: the restart failed:\n{o}\n{e}");
+        let unbroken = dir.join("unbroken");
+        let (ok, o, e) = run(mpirun(2)
+            .args(["run", "--max-steps", &until, "--quiet", "--out"])
+            .arg(&unbroken)
+            .args(["--checkpoint-every", &step.to_string()])
+            .args(["--", "-ksp_rtol", "1e-12"]));
+        assert!(ok, "{how}: the unbroken run failed:\n{o}\n{e}");
+        // Their last frame of the same step after the stop.
+        let frames = |d: &Path| -> Vec<VtuData> {
+            let pvd = Pvd::read(&d.join("frames.pvd")).unwrap();
+            pvd.entries().iter().map(|e| read_vtu(&d.join(&e.1)).unwrap()).collect()
+        };
+        let (a, b) = (frames(&unbroken), frames(&resumed));
+        let b = b
+            .iter()
+            .rev()
+            .find(|f| f.step > step && a.iter().any(|g| g.step == f.step))
+            .unwrap_or_else(|| panic!("{how}: no frame of the same step after step {step}"));
+        let a = a.iter().find(|g| g.step == b.step).unwrap();
+        same_state(a, b, &format!("{how}: resumed after step {step}"), l0);
+    }
 }

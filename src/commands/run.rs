@@ -64,6 +64,11 @@ pub struct RunArgs {
     /// Run even when the estimated memory exceeds what the machine has available.
     #[arg(long)]
     pub allow_large: bool,
+    /// On several MPI ranks: cut the domain again when the most loaded rank
+    /// holds more than RATIO times the mean number of particles (≥ 1; 1
+    /// rebalances whenever the counts differ at all).
+    #[arg(long, value_name = "RATIO", default_value_t = DEFAULT_REBALANCE_ABOVE)]
+    pub rebalance_above: f64,
     /// Test hook: after this step, set one fluid particle's pressure to NaN
     /// (exercises the NaN detection end to end; not for production runs).
     #[arg(long, hide = true, value_name = "STEP")]
@@ -176,6 +181,8 @@ pub struct RunResult {
 /// A run stopped by Ctrl-C after writing a checkpoint (exit status 130).
 #[derive(Debug)]
 pub struct Interrupted {
+    /// The signal's number: SIGINT, SIGTERM or SIGUSR1 (`petsc::interrupt`).
+    pub signal: i32,
     pub step: usize,
     pub time: f64,
     pub checkpoint: Option<PathBuf>,
@@ -185,8 +192,10 @@ impl std::fmt::Display for Interrupted {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "interrupted (SIGINT) after step {} (t = {:.6e} s)",
-            self.step, self.time
+            "interrupted ({}) after step {} (t = {:.6e} s)",
+            interrupt::signal_name(self.signal),
+            self.step,
+            self.time
         )?;
         if let Some(c) = &self.checkpoint {
             write!(
@@ -262,6 +271,12 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
     if args.checkpoint_every == Some(0) {
         bail!("--checkpoint-every 0: give a number of steps ≥ 1");
     }
+    if !(args.rebalance_above >= 1.0 && args.rebalance_above.is_finite()) {
+        bail!(
+            "--rebalance-above {}: give a ratio ≥ 1 (the most loaded rank's particles over the mean)",
+            args.rebalance_above
+        );
+    }
     // A restart keeps the interval of the run it continues (bit-for-bit needs
     // the same forced AMG rebuilds); `--checkpoint-every` overrides it.
     let every = args.checkpoint_every.or_else(|| {
@@ -335,6 +350,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
             decomp,
             gatherer: parallel::Gatherer::default(),
             width: parallel::HALO_RADII * solver.search_radius,
+            rebalance_above: args.rebalance_above,
             stats: RankStats::default(),
         })
     } else {
@@ -394,8 +410,8 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         ),
     };
     let mut progress = Progress::with_mode(mode, t, scene.time.end);
-    // Ctrl-C: after PETSc's own handlers (Session::init), so ours wins.
-    interrupt::install().context("cannot install the SIGINT handler")?;
+    // Ctrl-C, SIGTERM, SIGUSR1: after PETSc's own handlers (Session::init), so ours win.
+    interrupt::install().context("cannot install the handler of SIGINT, SIGTERM and SIGUSR1")?;
     let checkpoint =
         |state: &Particles, step: usize, t: f64, next_frame: f64, counters: Counters| -> Result<Option<PathBuf>> {
             let Some(f) = &folder else { return Ok(None) };
@@ -557,9 +573,10 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
             solver.ppe.force_rebuild();
         }
         progress.update(step as u64, t, dt);
-        let mut stop = [f64::from(u8::from(interrupt::requested()))];
+        let mut stop = [f64::from(interrupt::requested())];
         if distributed {
-            // Ctrl-C reaches the ranks at different steps: they stop at the same one.
+            // A signal reaches the ranks at different steps, or only some of
+            // them: they stop at the same one.
             session.allreduce_max(&mut stop)?;
         }
         if stop[0] > 0.0 {
@@ -572,6 +589,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
                 fr.write(here, t, step as u64)?;
             }
             return Err(anyhow::Error::new(Interrupted {
+                signal: stop[0] as i32,
                 step,
                 time: t,
                 checkpoint: path,
@@ -798,8 +816,8 @@ pub fn peak_rss_bytes() -> Option<u64> {
 }
 
 /// Imbalance (most particles on a rank over the mean) past which the
-/// domain is cut again.
-const REBALANCE_ABOVE: f64 = 1.10;
+/// domain is cut again, unless `--rebalance-above` says otherwise.
+pub const DEFAULT_REBALANCE_ABOVE: f64 = 1.10;
 
 /// The division of the particles among ranks, and what it cost.
 struct Ranks {
@@ -808,6 +826,8 @@ struct Ranks {
     gatherer: parallel::Gatherer,
     /// Halo depth: [`parallel::HALO_RADII`] search radii.
     width: f64,
+    /// Cut again past this imbalance (`--rebalance-above`).
+    rebalance_above: f64,
     stats: RankStats,
 }
 
@@ -826,11 +846,11 @@ struct RankStats {
 
 impl Ranks {
     /// Cuts the domain again when one rank holds more than
-    /// [`REBALANCE_ABOVE`] times the mean (the decision is the same on every rank).
+    /// `rebalance_above` times the mean (the decision is the same on every rank).
     fn rebalance(&mut self, session: &Session, domain: &crate::geometry::Domain, state: &mut Particles) -> Result<()> {
         let imbalance = imbalance(session, state.len())?;
         self.stats.worst_imbalance = self.stats.worst_imbalance.max(imbalance);
-        if imbalance > REBALANCE_ABOVE {
+        if imbalance > self.rebalance_above {
             self.decomp = Decomposition::balance(session, domain, &state.x)?;
             self.stats.moved += parallel::migrate(session, &self.decomp, state)?;
             self.stats.rebalances += 1;
@@ -852,7 +872,7 @@ impl Ranks {
             "halo_over_owned": if v[1] > 0.0 { v[0] / v[1] } else { 0.0 },
             "moved_per_step": v[2] / steps.max(1) as f64,
             "rebalances": s.rebalances,
-            "rebalance_above": REBALANCE_ABOVE,
+            "rebalance_above": self.rebalance_above,
             "worst_imbalance": w[0],
             "peak_rss_bytes_max_rank": w[1],
             "peak_rss_bytes_per_owned_particle_max_rank": w[2],

@@ -228,6 +228,12 @@ impl Session {
         })
     }
 
+    /// Returns on every rank once every rank has called it (a one-number
+    /// reduction).
+    pub fn barrier(&self) -> Result<()> {
+        self.allreduce_max(&mut [0.0])
+    }
+
     /// Maximum of `values` over all ranks, in place.
     pub fn allreduce_max(&self, values: &mut [f64]) -> Result<()> {
         // SAFETY: values is a valid buffer of the given length.

@@ -33,22 +33,30 @@ pub fn read_json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&s).unwrap_or_else(|e| panic!("parse {}: {e}", path.display()))
 }
 
-/// The environment mpirun needs as root in a container (docs/PETSC.md).
+/// `timeout 120 mpirun -n ranks mpsph`, in the environment mpirun needs as
+/// root in a container (docs/PETSC.md).
 pub fn mpirun(ranks: usize) -> Command {
     let mut c = Command::new("timeout");
-    c.args([
-        "120",
-        "mpirun",
-        "--oversubscribe",
-        "-n",
-        &ranks.to_string(),
-        env!("CARGO_BIN_EXE_mpsph"),
-    ]);
+    c.args(["120", "mpirun"]);
+    mpirun_setup(&mut c, ranks);
+    c
+}
+
+/// `mpirun LAUNCHER_ARGS -n ranks mpsph` without the time limit, for a test
+/// that signals `mpirun` itself (the child's id is then mpirun's).
+pub fn mpirun_direct(ranks: usize, launcher_args: &[&str]) -> Command {
+    let mut c = Command::new("mpirun");
+    c.args(launcher_args);
+    mpirun_setup(&mut c, ranks);
+    c
+}
+
+fn mpirun_setup(c: &mut Command, ranks: usize) {
+    c.args(["--oversubscribe", "-n", &ranks.to_string(), env!("CARGO_BIN_EXE_mpsph")]);
     c.env("OMPI_ALLOW_RUN_AS_ROOT", "1")
         .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
         .env("OMPI_MCA_btl_vader_single_copy_mechanism", "none")
         .env_remove("PETSC_OPTIONS");
-    c
 }
 
 /// A metric of a run's summary (`summary["metrics"][key]`).
