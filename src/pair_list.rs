@@ -144,9 +144,16 @@ impl PairList {
         self.strips.len().saturating_sub(1).max(1)
     }
 
-    /// The pairs of `from` that `keep` accepts, in the same strips.
+    /// The pairs of `from` that `keep` accepts, in the same strips. The list
+    /// grows to what it holds (and 1/32 more for the steps after), not to
+    /// the next power of two: a pair is 40 bytes and lists are kept across
+    /// steps, so doubling would cost up to 20 bytes a pair.
     pub fn filter_from(&mut self, from: &PairList, keep: impl Fn(&Pair) -> bool) {
         self.pairs.clear();
+        let kept = from.pairs.iter().filter(|p| keep(p)).count();
+        if kept > self.pairs.capacity() {
+            self.pairs.reserve_exact(kept + kept / 32);
+        }
         let mut starts = Vec::with_capacity(from.strips.len());
         for (k, r) in from.strip_ranges().enumerate() {
             if k > 0 {
@@ -159,10 +166,25 @@ impl PairList {
         self.set_strips(&starts, strip_of);
     }
 
-    /// Keeps the pairs that `keep` accepts, in their strips.
+    /// Keeps the pairs that `keep` accepts, in their strips and order, in place.
     pub fn retain(&mut self, keep: impl Fn(&Pair) -> bool) {
-        let from = std::mem::take(self);
-        self.filter_from(&from, keep);
+        let ranges: Vec<Range<usize>> = self.strip_ranges().collect();
+        let mut starts = Vec::with_capacity(ranges.len());
+        let mut w = 0;
+        for (k, r) in ranges.into_iter().enumerate() {
+            if k > 0 {
+                starts.push(w);
+            }
+            for x in r {
+                if keep(&self.pairs[x]) {
+                    self.pairs[w] = self.pairs[x];
+                    w += 1;
+                }
+            }
+        }
+        self.pairs.truncate(w);
+        let strip_of = std::mem::take(&mut self.strip_of);
+        self.set_strips(&starts, strip_of);
     }
 
     fn strip_ranges(&self) -> impl Iterator<Item = Range<usize>> + '_ {

@@ -109,7 +109,8 @@ pub struct PressureSolver<'s> {
     /// Per particle: its row's sums while the matrix is built, in three
     /// parts (own strip, the strip before, strip 0; see `PairList`).
     sums: [Vec<RowSums>; 3],
-    /// The rows' entries before they are sorted and compacted.
+    /// The rows' entries before they are merged, then closed up and moved
+    /// into the step's matrix (empty between solves).
     entry_cols: Vec<i32>,
     entry_vals: Vec<f64>,
     /// Per owned row: it has a known neighbour.
@@ -464,18 +465,26 @@ impl<'s> PressureSolver<'s> {
             self.order = order;
             self.order_ptr.clone_from(&row_ptr);
         }
-        let nonzeros: usize = lengths.iter().map(|&l| l as usize).sum();
-        let mut cols = Vec::with_capacity(nonzeros);
-        let mut vals = Vec::with_capacity(nonzeros);
+        // The rows closed up in place (each moves left, never past its own
+        // start) and handed to the matrix: no second copy of the entries.
         let mut compact_ptr = Vec::with_capacity(local + 1);
         compact_ptr.push(0);
+        let mut w = 0;
         for k in 0..local {
-            let a = row_ptr[k] as usize;
-            let l = lengths[k] as usize;
-            cols.extend_from_slice(&self.entry_cols[a..a + l]);
-            vals.extend_from_slice(&self.entry_vals[a..a + l]);
-            compact_ptr.push(cols.len() as i32);
+            let (a, l) = (row_ptr[k] as usize, lengths[k] as usize);
+            self.entry_cols.copy_within(a..a + l, w);
+            self.entry_vals.copy_within(a..a + l, w);
+            w += l;
+            compact_ptr.push(w as i32);
         }
+        let (mut cols, mut vals) = (
+            std::mem::take(&mut self.entry_cols),
+            std::mem::take(&mut self.entry_vals),
+        );
+        cols.truncate(w);
+        cols.shrink_to_fit();
+        vals.truncate(w);
+        vals.shrink_to_fit();
         let floating = if dirichlet_neighbour && diag == 0.0 && size == 1 {
             let pinned: Vec<f64> = self.particle_of.iter().map(|&i| known[i as usize]).collect();
             let csr = (&compact_ptr[..], &cols[..], &mut vals[..]);
