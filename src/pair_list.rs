@@ -314,8 +314,12 @@ impl PairList {
             run(0, 0..self.pairs.len());
             return;
         }
+        // One task a strip: strips differ in work (a tank's rows above the
+        // water hold no pairs), and rayon's halving alone left one thread
+        // with twice the other's pairs in the tank.
         self.strips
             .par_windows(2)
+            .with_max_len(1)
             .enumerate()
             .for_each(|(k, w)| run(k, w[0]..w[1]));
     }
