@@ -927,9 +927,14 @@ fn step_on_ranks(
         }
     };
     // Counts over every rank's own particles.
-    let mut c = [rep.free_surface_count as f64, rep.surface_kept_inside as f64];
+    let mut c = [
+        rep.free_surface_count as f64,
+        rep.surface_kept_inside as f64,
+        rep.wall_crossings as f64,
+    ];
     session.allreduce_sum(&mut c)?;
-    (rep.free_surface_count, rep.surface_kept_inside) = (c[0] as usize, c[1] as usize);
+    (rep.free_surface_count, rep.surface_kept_inside, rep.wall_crossings) =
+        (c[0] as usize, c[1] as usize, c[2] as usize);
     Ok(rep)
 }
 

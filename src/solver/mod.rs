@@ -826,19 +826,21 @@ impl<'s> Projection<'s> {
             // images make ∂Π/∂n = 0 there): a particle centre is kept l0/2 from
             // the boundary (l0 inside the wall particles' line), a particle's
             // half-width, where its image is a spacing away.
+            // The owned particles only: the halo's are their owners' to move.
             let margin = if self.mirror_walls { self.l0 } else { 0.0 };
+            let (kind, x, u) = (&state.kind[..owned], &mut state.x[..owned], &mut state.u[..owned]);
             stages::enforce_walls(
                 &self.walls,
-                &state.kind,
-                (&mut state.x, &mut state.u),
+                kind,
+                (&mut *x, &mut *u),
                 margin,
                 self.l0 + margin,
                 &mut inside_wall,
             ) + stages::enforce_solid(
                 &self.solid,
                 self.domain.dim.d(),
-                &state.kind,
-                (&mut state.x, &mut state.u),
+                kind,
+                (x, u),
                 self.l0,
                 &mut inside_wall,
             )
@@ -847,7 +849,6 @@ impl<'s> Projection<'s> {
         };
         stages::wrap_periodic(&self.domain, &mut state.x);
         self.times.shifting += t.elapsed().as_secs_f64();
-        inside_wall.retain(|&i| i < owned);
 
         Ok(StepReport {
             dt,
