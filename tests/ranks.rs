@@ -225,41 +225,69 @@ fn a_checkpoint_restarts_on_another_number_of_ranks() {
 }
 
 /// A NaN put into a particle that rank 1 owns stops both ranks at that
-/// step: rank 0 (which gathers every particle) reports it once, with the
-/// step, time and id, and keeps the last good state; rank 1 stops without
-/// aborting rank 0's writing.
+/// step: rank 1 finds it in its own particles, rank 0 gathers every
+/// particle, reports it once, with the step, time and id, and keeps the last
+/// good state; rank 1 stops without aborting rank 0's writing. The same when
+/// the run measures only every 10th step (`--sample-every 10`, nothing
+/// gathered between): failures are checked every step.
 #[test]
 fn a_failure_on_one_rank_stops_every_rank_with_one_message() {
-    let dir = scratch("ranks_failure");
-    let (ok, o, e) = run(mpirun(2)
-        .args([
-            "run",
-            "--spacing",
-            "0.0073",
-            "--quiet",
-            "--inject-nan-after",
-            "3",
-            "--inject-on-rank",
-            "1",
-        ])
-        .arg("--out")
-        .arg(&dir));
-    assert!(!ok, "the run must fail:\n{o}\n{e}");
-    assert_eq!(e.matches("NaN or Inf").count(), 1, "one report:\n{e}");
-    assert!(e.contains("step 3 (t = ") && e.contains("particle ids: ["), "{e}");
-    assert!(e.contains("rank 1: stopped with the other ranks"), "{e}");
-    assert!(!e.contains("MPI_ABORT"), "no rank aborts the others:\n{e}");
-    let s = read_json(&dir.join("summary.json"));
-    assert_eq!(s["status"], "failed", "{s}");
-    assert_eq!(s["failed_step"], 3);
-    assert!(
-        dir.join("checkpoint_000002.ckpt").is_file(),
-        "the last good state's checkpoint"
-    );
-    let pvd = Pvd::read(&dir.join("frames.pvd")).unwrap();
-    let last = read_vtu(&dir.join(&pvd.entries().last().unwrap().1)).unwrap();
-    assert_eq!(last.step, 2, "the last frame is the last good state");
-    assert!(last.particles.p.iter().all(|p| p.is_finite()));
+    for sampling in [&[][..], &["--sample-every", "10"][..]] {
+        let dir = scratch(&format!("ranks_failure_{}", sampling.len()));
+        let (ok, o, e) = run(mpirun(2)
+            .args([
+                "run",
+                "--spacing",
+                "0.0073",
+                "--quiet",
+                "--inject-nan-after",
+                "3",
+                "--inject-on-rank",
+                "1",
+            ])
+            .args(sampling)
+            .arg("--out")
+            .arg(&dir));
+        assert!(!ok, "the run must fail:\n{o}\n{e}");
+        assert_eq!(e.matches("NaN or Inf").count(), 1, "one report:\n{e}");
+        assert!(e.contains("step 3 (t = ") && e.contains("particle ids: ["), "{e}");
+        assert!(e.contains("rank 1: stopped with the other ranks"), "{e}");
+        assert!(!e.contains("MPI_ABORT"), "no rank aborts the others:\n{e}");
+        let s = read_json(&dir.join("summary.json"));
+        assert_eq!(s["status"], "failed", "{s}");
+        assert_eq!(s["failed_step"], 3);
+        assert!(
+            dir.join("checkpoint_000002.ckpt").is_file(),
+            "the last good state's checkpoint"
+        );
+        let pvd = Pvd::read(&dir.join("frames.pvd")).unwrap();
+        let last = read_vtu(&dir.join(&pvd.entries().last().unwrap().1)).unwrap();
+        assert_eq!(last.step, 2, "the last frame is the last good state");
+        assert!(last.particles.p.iter().all(|p| p.is_finite()));
+        assert_eq!(last.particles.len(), 1584, "every particle in the last good frame");
+    }
+}
+
+/// Measuring every 7th step only (`--sample-every 7`): on two ranks nothing
+/// is gathered between, and the run is the one-rank run, its time series
+/// rows at the same steps (every 7th and the last).
+#[test]
+fn a_run_sampled_every_seventh_step_agrees_on_one_and_two_ranks() {
+    let l0 = 0.0073;
+    let extra = ["--spacing", "0.0073", "--max-steps", "30", "--sample-every", "7"];
+    let (a, _) = run_on(1, &scene("dam_break"), &extra, "sampled");
+    let (b, _) = run_on(2, &scene("dam_break"), &extra, "sampled");
+    same_state(&a, &b, "sampled every 7th step, 1 and 2 ranks", l0);
+    for ranks in [1, 2] {
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("ranks_sampled_{ranks}"));
+        let csv = std::fs::read_to_string(dir.join("timeseries.csv")).unwrap();
+        let steps: Vec<u64> = csv
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').next().unwrap().parse().unwrap())
+            .collect();
+        assert_eq!(steps, [7, 14, 21, 28, 30], "{ranks} ranks: rows at steps {steps:?}");
+    }
 }
 
 /// A pressure solve that does not converge (one CG iteration allowed) fails

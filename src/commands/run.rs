@@ -58,6 +58,11 @@ pub struct RunArgs {
     /// also writes one when it fails or is interrupted (Ctrl-C).
     #[arg(long, value_name = "N")]
     pub checkpoint_every: Option<usize>,
+    /// Measure and write a time-series row every N steps (and at the last
+    /// step), not every step. Failures are still checked every step; on
+    /// several MPI ranks the steps between gather nothing to rank 0.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub sample_every: usize,
     /// Continue from a checkpoint (it holds the scene: give no scene file).
     #[arg(long, value_name = "FILE")]
     pub restart: Option<PathBuf>,
@@ -271,6 +276,10 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
     if args.checkpoint_every == Some(0) {
         bail!("--checkpoint-every 0: give a number of steps ≥ 1");
     }
+    if args.sample_every == 0 {
+        bail!("--sample-every 0: give a number of steps ≥ 1");
+    }
+    let sample_every = args.sample_every;
     if !(args.rebalance_above >= 1.0 && args.rebalance_above.is_finite()) {
         bail!(
             "--rebalance-above {}: give a ratio ≥ 1 (the most loaded rank's particles over the mean)",
@@ -449,7 +458,9 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         fr.write(if distributed { &whole } else { &state }, t, step as u64)?;
     }
     let max_steps = args.max_steps.unwrap_or(usize::MAX);
-    let mut last_good = if distributed { whole.clone() } else { state.clone() };
+    // This rank's particles before the step (on rank 0, every particle once
+    // gathered after a failure).
+    let mut last_good = state.clone();
     let (mut t_good, mut step_good) = (t, step);
     let mut failure: Option<anyhow::Error> = None;
     if start.is_some() {
@@ -461,14 +472,14 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         if t + dt > scene.time.end {
             dt = scene.time.end - t;
         }
-        last_good.clone_from(if distributed { &whole } else { &state });
+        last_good.clone_from(&state);
         (t_good, step_good) = (t, step);
         let t_step = Instant::now();
         let stepped = match ranks.as_mut() {
             None => solver.step(&mut state, dt),
             Some(rk) => step_on_ranks(session, &mut solver, rk, &mut state, dt),
         };
-        let mut rep = match stepped {
+        let rep = match stepped {
             Ok(r) => r,
             Err(e) => {
                 failure = Some(e.context(format!("step {} (t = {:.6e} s) failed", step + 1, t + dt)));
@@ -477,46 +488,72 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         };
         t += dt;
         step += 1;
-        if ranks.is_some() {
-            // Particles inside a wall, by id (indices are this rank's).
-            rep.inside_wall = inside_wall_ids(session, &state, &rep.inside_wall, total)?;
-        }
-        // The test hooks hit the particle where it lives, before it is gathered.
+        // The test hooks hit the particle where it lives.
         for (after, escape) in [(args.inject_escape_after, true), (args.inject_nan_after, false)] {
             if after == Some(step) {
                 inject_on_owner(session, &mut state, args.inject_on_rank, escape, &solver.domain)?;
             }
         }
+        // Each rank checks its own particles, every step.
+        let limits = (3.0, speed_limit);
+        let checked = failure::check(&state, &solver.domain, (step, t), &rep.inside_wall, limits);
         if let Some(rk) = ranks.as_mut() {
-            // The new owners, and every particle on rank 0.
-            rk.stats.moved += parallel::migrate(session, &rk.decomp, &mut state)?;
-            rk.rebalance(session, &solver.domain, &mut state)?;
-            rk.gatherer.gather(session, &state, total, &mut whole)?;
-        }
-        let here = if distributed { &whole } else { &state };
-        let checked = if measures {
-            failure::check(here, &solver.domain, (step, t), &rep.inside_wall, (3.0, speed_limit))
-        } else {
-            Ok(())
-        };
-        if distributed {
-            // Rank 0 has seen every particle: the ranks stop together or go on together.
+            // The ranks stop together or go on together.
             let mut failed = [f64::from(u8::from(checked.is_err()))];
             session.allreduce_max(&mut failed)?;
             if failed[0] > 0.0 {
-                let message = match checked {
-                    Err(f) => f.to_string(),
-                    Ok(()) => format!(
+                // Rank 0 gathers the failed state (and the ids inside a wall)
+                // and reports as one rank would; then the last good state.
+                let inside = inside_wall_ids(session, &state, &rep.inside_wall, total)?;
+                rk.gatherer.gather(session, &state, total, &mut whole)?;
+                let message = if root {
+                    match failure::check(&whole, &solver.domain, (step, t), &inside, limits) {
+                        Err(f) => f.to_string(),
+                        Ok(()) => format!(
+                            "step {step} (t = {t:.6e} s): {}",
+                            checked
+                                .err()
+                                .map_or_else(|| "another rank's check failed".to_string(), |f| f.to_string(),)
+                        ),
+                    }
+                } else {
+                    format!(
                         "rank {}: stopped with the other ranks (rank 0 reports why)",
                         session.rank()
-                    ),
+                    )
                 };
+                let mut good = Particles::default();
+                rk.gatherer.gather(session, &last_good, total, &mut good)?;
+                if root {
+                    last_good = good;
+                }
                 failure = Some(anyhow::Error::new(parallel::Collective { message }));
                 break;
             }
+            // The new owners.
+            rk.stats.moved += parallel::migrate(session, &rk.decomp, &mut state)?;
+            rk.rebalance(session, &solver.domain, &mut state)?;
         } else if let Err(f) = checked {
             failure = Some(anyhow::Error::new(f));
             break;
+        }
+        let mut stop = [f64::from(interrupt::requested())];
+        if distributed {
+            // A signal reaches the ranks at different steps, or only some of
+            // them: they stop at the same one.
+            session.allreduce_max(&mut stop)?;
+        }
+        // What this step writes or measures; the same decision on every rank.
+        let frame_due = t >= next_frame * (1.0 - 1e-9);
+        let snapshot_due = snapshots.first().is_some_and(|s| t >= s.1 * (1.0 - 1e-9));
+        let checkpoint_due = every.is_some_and(|k| step % k == 0);
+        let last = !(t < scene.time.end * (1.0 - 1e-12) && step < max_steps);
+        let sampled = step % sample_every == 0 || last;
+        if let Some(rk) = ranks.as_mut() {
+            if sampled || frame_due || snapshot_due || checkpoint_due || stop[0] > 0.0 {
+                // Every particle on rank 0.
+                rk.gatherer.gather(session, &state, total, &mut whole)?;
+            }
         }
         let here = if distributed { &whole } else { &state };
         let s = &rep.ppe.stats;
@@ -524,10 +561,10 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         counts.its_max = counts.its_max.max(s.iterations as u64);
         counts.crossings += rep.wall_crossings as u64;
         counts.rebuilds += u64::from(rep.ppe.pc_rebuilt);
-        if measures {
+        if measures && sampled {
             metrics.sample(t, here);
         }
-        if let Some(ts) = series.as_mut() {
+        if let Some(ts) = series.as_mut().filter(|_| sampled) {
             let mut row: Vec<Value> = vec![
                 step.into(),
                 t.into(),
@@ -549,7 +586,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
             row.extend(metrics.row(t, here).into_iter().map(Value::from));
             ts.row(&row)?;
         }
-        if t >= next_frame * (1.0 - 1e-9) {
+        if frame_due {
             if let Some(fr) = frames.as_mut() {
                 fr.write(here, t, step as u64)?;
             }
@@ -566,19 +603,13 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
                 )?;
             }
         }
-        if every.is_some_and(|k| step % k == 0) {
+        if checkpoint_due {
             checkpoint(here, step, t, next_frame, counts)?;
             // Both this run and one restarted here start the next step from a
             // fresh AMG hierarchy, so they take the same iterates.
             solver.ppe.force_rebuild();
         }
         progress.update(step as u64, t, dt);
-        let mut stop = [f64::from(interrupt::requested())];
-        if distributed {
-            // A signal reaches the ranks at different steps, or only some of
-            // them: they stop at the same one.
-            session.allreduce_max(&mut stop)?;
-        }
         if stop[0] > 0.0 {
             progress.finish(step as u64, t);
             if let Some(ts) = series.take() {
