@@ -12,7 +12,8 @@
 //! that no longer follows space); the work–precision Taylor–Green scene
 //! (`taylor_green_isph.toml`: ISPH, renormalised, CG + ICC) last, at 10⁴ and 10⁵; `MPSPH_BENCH_FILTER=3d` runs only the
 //! scenes whose file name contains the text; `MPSPH_BENCH_SORT_EVERY_ROW=1`
-//! sorts every PPE row afresh each step (the rows' recorded order unused).
+//! sorts every PPE row afresh each step (the rows' recorded order unused);
+//! `MPSPH_BENCH_CELL_ORDER=1` puts every particle in cell order first.
 
 use mpsph::petsc::Session;
 use mpsph::scene::{self, Scene};
@@ -40,12 +41,22 @@ fn random_order(n: usize) -> Vec<usize> {
     order
 }
 
+/// The particles' order by cell of side `h` (rows along the last axis,
+/// then the others), ties in their current order.
+fn cell_order_of(x: &[mpsph::geometry::Vec3], h: f64) -> Vec<usize> {
+    let cell = |v: f64| (v / h).floor() as i64;
+    let mut order: Vec<usize> = (0..x.len()).collect();
+    order.sort_by_key(|&i| (cell(x[i][2]), cell(x[i][1]), cell(x[i][0])));
+    order
+}
+
 fn main() {
     let session = Session::init(&[]).expect("PETSc");
     mpsph::threads::init(None, session.size()).expect("threads");
     let filter = std::env::var("MPSPH_BENCH_FILTER").unwrap_or_default();
     let shuffle = std::env::var_os("MPSPH_BENCH_SHUFFLE").is_some();
     let no_row_order = std::env::var_os("MPSPH_BENCH_SORT_EVERY_ROW").is_some();
+    let cell_order = std::env::var_os("MPSPH_BENCH_CELL_ORDER").is_some();
     let cases = [
         ("hydrostatic_3d.toml", 0.0025, 10),
         ("hydrostatic_3d.toml", 0.00125, 5),
@@ -79,7 +90,10 @@ fn main() {
     );
     for (file, l0, steps) in cases.into_iter().filter(|c| c.0.contains(filter.as_str())) {
         let s = scene(file, l0);
-        let setup = scene::build(&s);
+        let mut setup = scene::build(&s);
+        if cell_order {
+            setup.particles.permute(&cell_order_of(&setup.particles.x, 3.1 * l0));
+        }
         let mut state = setup.particles.clone();
         if shuffle && !setup.has_walls {
             // The particles in a random order: what a long, mixing run drifts
