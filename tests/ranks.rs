@@ -436,11 +436,7 @@ fn a_signal_under_mpirun_stops_every_rank_after_one_step_with_one_checkpoint() {
             "{how}: one checkpoint named:\n{err}"
         );
         assert!(!err.contains("MPI_ABORT"), "{how}: no rank aborts the others:\n{err}");
-        let ck: Vec<_> = std::fs::read_dir(&out)
-            .unwrap()
-            .map(|e| e.unwrap().path())
-            .filter(|p| p.extension().is_some_and(|e| e == "ckpt"))
-            .collect();
+        let ck = checkpoints_in(&out);
         assert_eq!(ck.len(), 1, "{how}: one checkpoint: {ck:?}");
         let step = steps[0];
         assert!(ck[0].ends_with(format!("checkpoint_{step:06}.ckpt")), "{how}: {ck:?}");

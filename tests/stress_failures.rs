@@ -6,7 +6,7 @@
 
 pub mod common;
 
-use common::{mpsph, read_json, run, scratch};
+use common::{checkpoints_in, mpsph, read_json, run, scratch};
 use mpsph::output::{read_vtu, Checkpoint};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -347,11 +347,7 @@ fn sigint_writes_a_checkpoint_and_exits_cleanly() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(130), "{err}");
     assert!(err.contains("interrupted (SIGINT)"), "{err}");
-    let ck: Vec<_> = std::fs::read_dir(&out)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|e| e == "ckpt"))
-        .collect();
+    let ck = checkpoints_in(&out);
     assert_eq!(ck.len(), 1, "{err}");
     let c = Checkpoint::read(&ck[0]).unwrap();
     assert!(c.step > 0);

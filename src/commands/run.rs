@@ -265,7 +265,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
     let t_run = Instant::now();
     // A restart reads its checkpoint in full before the output folder is made
     // (`--force` may clear the folder the checkpoint is in).
-    let start = match &args.restart {
+    let mut start = match &args.restart {
         Some(f) => Some((Checkpoint::read(f)?, f.clone())),
         None => None,
     };
@@ -320,9 +320,9 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         );
     }
     let setup = scene::build(&scene);
-    let mut state = match &start {
+    let mut state = match start.as_mut() {
         Some((c, f)) => {
-            let p = &c.particles;
+            let p = &mut c.particles;
             ensure!(
                 p.len() == setup.particles.len() && p.kind == setup.particles.kind,
                 "checkpoint {}: its {} particles do not match the {} its scene builds",
@@ -330,7 +330,8 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
                 p.len(),
                 setup.particles.len()
             );
-            p.clone()
+            // Moved out: the checkpoint keeps only its time, step and counters.
+            std::mem::take(p)
         }
         None => setup.particles.clone(),
     };
@@ -450,6 +451,9 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
     // Measurements run where every particle is: the one rank, or rank 0.
     let measures = root || !distributed;
     let view = SnapshotView::of(&setup.particles, &scene);
+    // The scene's particles are not needed past here (on several ranks they
+    // are the whole scene's, on every rank).
+    drop(setup);
     let mut snapshots: Vec<(String, f64)> = metrics.snapshot_times().into_iter().filter(|s| s.1 > t).collect();
     if measures {
         metrics.sample(t, if distributed { &whole } else { &state });

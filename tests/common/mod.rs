@@ -28,6 +28,15 @@ pub fn scratch(name: &str) -> PathBuf {
     d
 }
 
+/// The checkpoint files (`*.ckpt`) in `dir`.
+pub fn checkpoints_in(dir: &Path) -> Vec<PathBuf> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "ckpt"))
+        .collect()
+}
+
 pub fn read_json(path: &Path) -> serde_json::Value {
     let s = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
     serde_json::from_str(&s).unwrap_or_else(|e| panic!("parse {}: {e}", path.display()))
