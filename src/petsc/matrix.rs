@@ -218,22 +218,36 @@ impl<'s> Matrix<'s> {
             session.allreduce_sum(&mut counts)?;
             let first = counts[..session.rank()].iter().sum::<f64>() as i32;
             let own = first..first + local as i32;
-            let mut d = CsrArrays::with_rows(local, cols.len());
+            // The diagonal block closed up in place in the given arrays (an
+            // entry moves left, never past one not yet read), with local
+            // column numbers; the off-diagonal entries (the halo's columns,
+            // a few per cent) into arrays of their own.
+            let (mut cols, mut vals) = (cols, vals);
+            let mut d_ptr = Vec::with_capacity(local + 1);
+            d_ptr.push(0);
             let mut o = CsrArrays::with_rows(local, 0);
+            let mut w = 0;
             for r in 0..local {
                 for k in row_ptr[r] as usize..row_ptr[r + 1] as usize {
                     let (c, v) = (cols[k], vals[k]);
                     if own.contains(&c) {
-                        d.cols.push(c - first);
-                        d.vals.push(v);
+                        (cols[w], vals[w]) = (c - first, v);
+                        w += 1;
                     } else {
                         o.cols.push(c);
                         o.vals.push(v);
                     }
                 }
-                d.row_ptr.push(d.cols.len() as i32);
+                d_ptr.push(w as i32);
                 o.row_ptr.push(o.cols.len() as i32);
             }
+            cols.truncate(w);
+            vals.truncate(w);
+            let d = CsrArrays {
+                row_ptr: d_ptr,
+                cols,
+                vals,
+            };
             let mut a = Box::new([d, o]);
             let [d, o] = &mut *a;
             // SAFETY: both blocks are built above from checked rows (columns
