@@ -183,7 +183,8 @@ pub struct RunResult {
     pub folder: PathBuf,
 }
 
-/// A run stopped by Ctrl-C after writing a checkpoint (exit status 130).
+/// A run stopped by a signal (SIGINT, SIGTERM, SIGUSR1) after writing a
+/// checkpoint (exit status 128 + the signal).
 #[derive(Debug)]
 pub struct Interrupted {
     /// The signal's number: SIGINT, SIGTERM or SIGUSR1 (`petsc::interrupt`).
@@ -279,7 +280,6 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
     if args.sample_every == 0 {
         bail!("--sample-every 0: give a number of steps ≥ 1");
     }
-    let sample_every = args.sample_every;
     if !(args.rebalance_above >= 1.0 && args.rebalance_above.is_finite()) {
         bail!(
             "--rebalance-above {}: give a ratio ≥ 1 (the most loaded rank's particles over the mean)",
@@ -513,12 +513,10 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
                 let message = if root {
                     match failure::check(&whole, &solver.domain, (step, t), &inside, limits) {
                         Err(f) => f.to_string(),
-                        Ok(()) => format!(
-                            "step {step} (t = {t:.6e} s): {}",
-                            checked
-                                .err()
-                                .map_or_else(|| "another rank's check failed".to_string(), |f| f.to_string(),)
-                        ),
+                        // Every check is per particle: a rank's failure is the whole's.
+                        Ok(()) => {
+                            format!("step {step} (t = {t:.6e} s): a rank's check failed, the gathered state's did not")
+                        }
                     }
                 } else {
                     format!(
@@ -552,7 +550,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         let snapshot_due = snapshots.first().is_some_and(|s| t >= s.1 * (1.0 - 1e-9));
         let checkpoint_due = every.is_some_and(|k| step % k == 0);
         let last = !(t < scene.time.end * (1.0 - 1e-12) && step < max_steps);
-        let sampled = step % sample_every == 0 || last;
+        let sampled = step % args.sample_every == 0 || last;
         if let Some(rk) = ranks.as_mut() {
             if sampled || frame_due || snapshot_due || checkpoint_due || stop[0] > 0.0 {
                 // Every particle on rank 0.
