@@ -29,6 +29,20 @@ pub fn mark_process_start() {
     PROCESS_START.get_or_init(std::time::Instant::now);
 }
 
+/// Writes `line` and a newline to standard error in one `write`: under
+/// `mpirun` every rank's standard error reaches one terminal, and Rust's
+/// unbuffered `eprintln!` writes each formatted piece on its own, so two
+/// ranks' messages interleaved letter by letter (seen in CI). A pipe keeps
+/// a write of up to `PIPE_BUF` (4096) bytes whole.
+pub fn eprint_line(line: &str) {
+    use std::io::Write;
+    let mut whole = String::with_capacity(line.len() + 1);
+    whole.push_str(line);
+    whole.push('\n');
+    // Nothing useful is left to do if standard error is gone.
+    let _ = std::io::stderr().lock().write_all(whole.as_bytes());
+}
+
 /// Seconds since [`mark_process_start`] (or since the first call, if it was never marked).
 pub fn process_seconds() -> f64 {
     PROCESS_START

@@ -102,7 +102,7 @@ fn with_petsc(
         let together = e.downcast_ref::<mpsph::parallel::Collective>().is_some()
             || e.downcast_ref::<commands::run::Interrupted>().is_some();
         if session.size() > 1 && !together {
-            eprintln!("error (rank {}): {e:#}", session.rank());
+            mpsph::eprint_line(&format!("error (rank {}): {e:#}", session.rank()));
             session.abort(1);
         }
     }
@@ -162,7 +162,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            mpsph::eprint_line(&format!("error: {e:#}"));
             // 128 + the signal, as a shell reports a job a signal stopped.
             match e.downcast_ref::<commands::run::Interrupted>() {
                 Some(i) => ExitCode::from((128 + i.signal).clamp(0, 255) as u8),
