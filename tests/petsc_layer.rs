@@ -2,7 +2,7 @@
 //! session per process, so this binary has a single test that runs every
 //! check in order on one session.
 
-use mpsph::petsc::{Ksp, KspConfig, Matrix, NullSpace, Session};
+use mpsph::petsc::{ArrayBin, Ksp, KspConfig, Matrix, NullSpace, Session};
 
 /// 1D Laplacian −u'' (Dirichlet) on `n` points, as triplets.
 fn laplacian_1d(n: usize) -> (Vec<i32>, Vec<i32>, Vec<f64>) {
@@ -124,9 +124,34 @@ fn safe_layer() {
         .expect("a column outside the matrix accepted");
     assert!(e.message.contains("outside"), "{e}");
     assert!(
-        Matrix::from_csr_values(&s, ptr, cols, vals[1..].to_vec()).is_err(),
+        Matrix::from_csr_values(&s, ptr.clone(), cols.clone(), vals[1..].to_vec()).is_err(),
         "one value short accepted"
     );
+    // A recycled matrix leaves its arrays in the bin when PETSc destroys it
+    // (not before: a KSP may still hold it), for the next one; a full bin
+    // keeps what it holds.
+    let bin = ArrayBin::default();
+    let (mut c2, mut v2) = (
+        Vec::with_capacity(cols.len() + 100),
+        Vec::with_capacity(cols.len() + 100),
+    );
+    c2.extend_from_slice(&cols);
+    v2.extend_from_slice(&vals);
+    let recycled = Matrix::from_csr_values_recycled(&s, ptr.clone(), c2, v2, &bin).unwrap();
+    let mut y_rec = recycled.create_vector().unwrap();
+    recycled.mult(&xm, &mut y_rec).unwrap();
+    assert_eq!(y_rec.to_local_vec().unwrap(), y_arr, "recycled arrays, same product");
+    assert_eq!(bin.held(), None, "arrays in the bin while their Mat lives");
+    drop(recycled);
+    assert_eq!(bin.held(), Some((cols.len() + 100, cols.len() + 100)));
+    let (c3, v3) = bin.take();
+    assert!(c3.is_empty() && v3.is_empty() && c3.capacity() == cols.len() + 100 && bin.held().is_none());
+    let first = Matrix::from_csr_values_recycled(&s, ptr.clone(), cols.clone(), vals.clone(), &bin).unwrap();
+    let second = Matrix::from_csr_values_recycled(&s, ptr, [cols.clone(), vec![0; 7]].concat(), vals.clone(), &bin);
+    assert!(second.is_err(), "bad arrays accepted");
+    assert_eq!(bin.held(), None, "a refused matrix's arrays are freed, not binned");
+    drop(first);
+    assert_eq!(bin.held(), Some((cols.len(), vals.len())));
 
     // A solve, its stats, and a negative reason turned into an error.
     let mut b = a.create_vector().unwrap();

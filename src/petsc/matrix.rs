@@ -151,6 +151,34 @@ impl<'s> Matrix<'s> {
         cols: Vec<i32>,
         vals: Vec<f64>,
     ) -> Result<Matrix<'s>> {
+        Matrix::csr_in_place(session, row_ptr, cols, vals, None)
+    }
+
+    /// As [`Matrix::from_csr_values`], and when PETSc destroys the Mat its
+    /// column and value arrays (of the diagonal block, on several ranks) go
+    /// into `bin` for the next matrix, if the bin is empty, instead of back
+    /// to the allocator. A matrix rebuilt every step then reuses memory
+    /// that is already mapped: arrays of tens of megabytes and more come
+    /// from `mmap` and go back to the system when freed, and touching them
+    /// afresh each step cost page faults and page clearing, 13 % of a
+    /// single-core tank run at 10⁵–10⁶ particles (perf).
+    pub fn from_csr_values_recycled(
+        session: &'s Session,
+        row_ptr: Vec<i32>,
+        cols: Vec<i32>,
+        vals: Vec<f64>,
+        bin: &ArrayBin,
+    ) -> Result<Matrix<'s>> {
+        Matrix::csr_in_place(session, row_ptr, cols, vals, Some(bin.clone()))
+    }
+
+    fn csr_in_place(
+        session: &'s Session,
+        row_ptr: Vec<i32>,
+        cols: Vec<i32>,
+        vals: Vec<f64>,
+        bin: Option<ArrayBin>,
+    ) -> Result<Matrix<'s>> {
         let local = row_ptr
             .len()
             .checked_sub(1)
@@ -195,7 +223,7 @@ impl<'s> Matrix<'s> {
             }
         }
         let mut raw: ffi::Mat = std::ptr::null_mut();
-        let arrays: Box<dyn std::any::Any> = if session.size() == 1 {
+        let arrays: Held = if session.size() == 1 {
             let mut a = Box::new(CsrArrays { row_ptr, cols, vals });
             // SAFETY: the arrays are checked above and live in the Box, which
             // the container below owns and frees only when PETSc destroys the Mat.
@@ -210,7 +238,10 @@ impl<'s> Matrix<'s> {
                     &mut raw,
                 )
             })?;
-            a
+            Held {
+                blocks: Blocks::One(a),
+                bin,
+            }
         } else {
             // This rank's first row: the rows of the ranks before it.
             let mut counts = vec![0.0; session.size()];
@@ -268,7 +299,10 @@ impl<'s> Matrix<'s> {
                     &mut raw,
                 )
             })?;
-            a
+            Held {
+                blocks: Blocks::Split(a),
+                bin,
+            }
         };
         let mut m = Matrix {
             raw,
@@ -431,9 +465,79 @@ impl CsrArrays {
 /// `ptr` is the `Box<CsrArrays>` given to `PetscContainerSetPointer`, freed once.
 unsafe extern "C" fn free_csr_arrays(ptr: *mut std::os::raw::c_void) -> ffi::PetscErrorCode {
     if !ptr.is_null() {
-        drop(Box::from_raw(ptr.cast::<Box<dyn std::any::Any>>()));
+        drop(Box::from_raw(ptr.cast::<Held>()));
     }
     0
+}
+
+/// The arrays a Mat of [`Matrix::from_csr_values`] uses in place.
+enum Blocks {
+    /// One rank: the whole rows.
+    One(Box<CsrArrays>),
+    /// Several ranks: the diagonal block, then the off-diagonal one.
+    Split(Box<[CsrArrays; 2]>),
+}
+
+/// What the Mat's container holds: its arrays, and where they go after.
+struct Held {
+    blocks: Blocks,
+    bin: Option<ArrayBin>,
+}
+
+impl Drop for Held {
+    fn drop(&mut self) {
+        if let Some(bin) = &self.bin {
+            let main = match &mut self.blocks {
+                Blocks::One(a) => &mut **a,
+                Blocks::Split(a) => &mut a[0],
+            };
+            bin.give(std::mem::take(&mut main.cols), std::mem::take(&mut main.vals));
+        }
+    }
+}
+
+/// One spare pair of column and value arrays, handed from a destroyed matrix
+/// to the next (see [`Matrix::from_csr_values_recycled`]). Cloning shares the bin.
+#[derive(Clone, Default)]
+pub struct ArrayBin(std::sync::Arc<std::sync::Mutex<Option<Spare>>>);
+
+/// Column and value arrays of a destroyed matrix.
+type Spare = (Vec<i32>, Vec<f64>);
+
+impl std::fmt::Debug for ArrayBin {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let held = self.lock().as_ref().map(|(c, v)| (c.capacity(), v.capacity()));
+        f.debug_tuple("ArrayBin").field(&held).finish()
+    }
+}
+
+impl ArrayBin {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Option<Spare>> {
+        // A panic while holding the lock leaves nothing half-done: the slot is
+        // either full or empty.
+        self.0.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// The spare arrays, emptied (their capacity kept), or new empty ones.
+    pub fn take(&self) -> (Vec<i32>, Vec<f64>) {
+        let (mut c, mut v) = self.lock().take().unwrap_or_default();
+        c.clear();
+        v.clear();
+        (c, v)
+    }
+
+    /// Keeps `(cols, vals)` if the bin is empty; frees them otherwise.
+    fn give(&self, cols: Vec<i32>, vals: Vec<f64>) {
+        let mut slot = self.lock();
+        if slot.is_none() {
+            *slot = Some((cols, vals));
+        }
+    }
+
+    /// The capacities (columns, values) of the arrays it holds, if any.
+    pub fn held(&self) -> Option<(usize, usize)> {
+        self.lock().as_ref().map(|(c, v)| (c.capacity(), v.capacity()))
+    }
 }
 
 impl Drop for Matrix<'_> {

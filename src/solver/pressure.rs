@@ -15,7 +15,7 @@ use super::mirror::MirrorEntry;
 use crate::operators::PairCoefficients;
 use crate::pair_list::{as_atomic_f64, as_atomic_i32, PairList, MIN_PARTICLES_PER_TASK};
 use crate::parallel::Halo;
-use crate::petsc::{Ksp, KspConfig, Matrix, NullSpace, Session, SolveStats};
+use crate::petsc::{ArrayBin, Ksp, KspConfig, Matrix, NullSpace, Session, SolveStats};
 use anyhow::{Context, Result};
 use rayon::prelude::*;
 use std::path::PathBuf;
@@ -110,9 +110,13 @@ pub struct PressureSolver<'s> {
     /// parts (own strip, the strip before, strip 0; see `PairList`).
     sums: [Vec<RowSums>; 3],
     /// The rows' entries before they are merged, then closed up and moved
-    /// into the step's matrix (empty between solves).
+    /// into the step's matrix (empty between solves); taken from `bin`,
+    /// where the matrix before last left its arrays.
     entry_cols: Vec<i32>,
     entry_vals: Vec<f64>,
+    bin: ArrayBin,
+    /// The rows' `order` being recorded (swapped with `order` after).
+    next_order: Vec<u8>,
     /// Per owned row: it has a known neighbour.
     touches_known: Vec<bool>,
     /// The last matrix's rows as sorted (issue 10): for each slot of a row,
@@ -153,6 +157,8 @@ impl<'s> PressureSolver<'s> {
             sums: Default::default(),
             entry_cols: Vec::new(),
             entry_vals: Vec::new(),
+            bin: ArrayBin::default(),
+            next_order: Vec::new(),
             touches_known: Vec::new(),
             order: Vec::new(),
             order_ptr: Vec::new(),
@@ -297,10 +303,17 @@ impl<'s> PressureSolver<'s> {
             }
         }
         row_ptr.push(acc);
-        self.entry_cols.clear();
-        self.entry_cols.resize(acc as usize, -1);
-        self.entry_vals.clear();
-        self.entry_vals.resize(acc as usize, 0.0);
+        // The arrays of the matrix before last (mapped already), grown if need
+        // be to the slots and 1/32 more: the matrix keeps them, so doubling
+        // would cost up to 12 bytes a slot.
+        (self.entry_cols, self.entry_vals) = self.bin.take();
+        let slots = acc as usize;
+        if self.entry_cols.capacity() < slots {
+            self.entry_cols.reserve_exact(slots + slots / 32);
+            self.entry_vals.reserve_exact(slots + slots / 32);
+        }
+        self.entry_cols.resize(slots, -1);
+        self.entry_vals.resize(slots, 0.0);
         {
             let cols = as_atomic_i32(&mut self.entry_cols);
             let vals = as_atomic_f64(&mut self.entry_vals);
@@ -403,7 +416,9 @@ impl<'s> PressureSolver<'s> {
         // is merged by that row's recorded order; any other row is sorted.
         let mut lengths = vec![0i32; local];
         let reuse = self.reuse_row_order;
-        let mut order = vec![NO_ENTRY; if reuse { acc as usize } else { 0 }];
+        let mut order = std::mem::take(&mut self.next_order);
+        order.clear();
+        order.resize(if reuse { acc as usize } else { 0 }, NO_ENTRY);
         let (last_order, last_ptr) = (&self.order[..], &self.order_ptr[..]);
         let recorded = |k: usize, slots: usize| -> Option<&[u8]> {
             let (a, e) = (*last_ptr.get(k)? as usize, *last_ptr.get(k + 1)? as usize);
@@ -462,8 +477,10 @@ impl<'s> PressureSolver<'s> {
                 .sum::<usize>()
         };
         if reuse {
-            self.order = order;
+            self.next_order = std::mem::replace(&mut self.order, order);
             self.order_ptr.clone_from(&row_ptr);
+        } else {
+            self.next_order = order;
         }
         // The rows closed up in place (each moves left, never past its own
         // start) and handed to the matrix: no second copy of the entries.
@@ -481,10 +498,10 @@ impl<'s> PressureSolver<'s> {
             std::mem::take(&mut self.entry_cols),
             std::mem::take(&mut self.entry_vals),
         );
+        // Capacity kept: the arrays come back through the bin for the slots of
+        // a later step (more than the merged entries).
         cols.truncate(w);
-        cols.shrink_to_fit();
         vals.truncate(w);
-        vals.shrink_to_fit();
         let floating = if dirichlet_neighbour && diag == 0.0 && size == 1 {
             let pinned: Vec<f64> = self.particle_of.iter().map(|&i| known[i as usize]).collect();
             let csr = (&compact_ptr[..], &cols[..], &mut vals[..]);
@@ -499,7 +516,7 @@ impl<'s> PressureSolver<'s> {
             dirichlet_neighbour = any[0] > 0.0;
         }
         let singular = !dirichlet_neighbour && diag == 0.0;
-        let mut a = Matrix::from_csr_values(self.session, compact_ptr, cols, vals)?;
+        let mut a = Matrix::from_csr_values_recycled(self.session, compact_ptr, cols, vals, &self.bin)?;
         a.set_symmetric(self.symmetric)?;
         let mut b = a.create_vector()?;
         b.set_local(&rhs)?;
