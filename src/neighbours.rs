@@ -264,8 +264,6 @@ impl CellList {
         out.clear();
         self.strip_starts.clear();
         let mut starts = std::mem::take(&mut self.strip_starts);
-        // Serially: a parallel emission into one buffer per strip, joined
-        // after, measured no faster on two cores (the join copies every pair).
         match self.dim {
             Dim::Two => self.emit_pairs::<2>(&mut out.pairs, &mut starts),
             Dim::Three => self.emit_pairs::<3>(&mut out.pairs, &mut starts),
@@ -319,18 +317,83 @@ impl CellList {
     }
 
     /// Emits the pairs into `out`, and into `starts` the first pair of each
-    /// strip after the first: serially, rows in order.
+    /// strip after the first, rows in order. With strips, on every core: a
+    /// first pass counts each strip's pairs (distances only), a second
+    /// writes each strip's pairs at its place in `out`, so the list is the
+    /// serial one, bit for bit, with no copy of it (one buffer per strip,
+    /// joined after, measured no faster on two cores: the join copied every pair).
     fn emit_pairs<const D: usize>(&self, out: &mut Vec<Pair>, starts: &mut Vec<usize>) {
+        use rayon::prelude::*;
         let rows = self.nc[D - 1];
-        if self.strips >= 2 {
-            for k in 0..self.strips {
-                if k > 0 {
-                    starts.push(out.len());
-                }
-                self.emit_rows::<D>(self.strip_rows(k), out);
+        if self.strips < 2 {
+            self.visit_rows::<D>(0..rows, |a, kept| self.push_pairs(a, kept, out));
+            return;
+        }
+        let counts: Vec<usize> = (0..self.strips)
+            .into_par_iter()
+            .with_max_len(1)
+            .map(|k| {
+                let mut n = 0;
+                self.visit_rows::<D>(self.strip_rows(k), |_, kept| n += kept.len());
+                n
+            })
+            .collect();
+        let total: usize = counts.iter().sum();
+        // The list grows to what it holds and 1/32 more (a pair is 40 bytes,
+        // and the list is kept across steps), not to the next power of two.
+        out.clear();
+        if total > out.capacity() {
+            out.reserve_exact(total + total / 32);
+        }
+        let mut rest = &mut out.spare_capacity_mut()[..total];
+        let mut chunks = Vec::with_capacity(self.strips);
+        for (k, &n) in counts.iter().enumerate() {
+            if k > 0 {
+                starts.push(total - rest.len());
             }
-        } else {
-            self.emit_rows::<D>(0..rows, out);
+            let (chunk, tail) = rest.split_at_mut(n);
+            chunks.push(chunk);
+            rest = tail;
+        }
+        chunks
+            .into_par_iter()
+            .with_max_len(1)
+            .enumerate()
+            .for_each(|(k, chunk)| {
+                let mut w = 0;
+                self.visit_rows::<D>(self.strip_rows(k), |a, kept| {
+                    for (slot, c) in chunk[w..w + kept.len()].iter_mut().zip(kept) {
+                        slot.write(self.pair(a, c));
+                    }
+                    w += kept.len();
+                });
+                assert_eq!(
+                    w,
+                    chunk.len(),
+                    "strip {k}: the second pass met other pairs than the first"
+                );
+            });
+        // SAFETY: every one of the `total` slots was written just above (each
+        // strip's chunk exactly, asserted), and Pair is Copy.
+        unsafe { out.set_len(total) };
+    }
+
+    /// The pairs of the sorted particle `a` with the candidates it kept.
+    fn push_pairs<const D: usize>(&self, a: usize, kept: &[Candidate<D>], out: &mut Vec<Pair>) {
+        out.extend(kept.iter().map(|c| self.pair(a, c)));
+    }
+
+    /// The pair of sorted slot `a` and a candidate `c`: original indices `i < j`
+    /// and `dx = x_j − x_i`.
+    #[inline]
+    fn pair<const D: usize>(&self, a: usize, c: &Candidate<D>) -> Pair {
+        let (oa, ob) = (self.order[a], self.order[c.slot as usize]);
+        let sign = if oa < ob { 1.0 } else { -1.0 };
+        Pair {
+            i: oa.min(ob),
+            j: oa.max(ob),
+            r: c.r2.sqrt(),
+            dx: Vec3::from_fn(|k, _| if k < D { sign * c.dx[k] } else { 0.0 }),
         }
     }
 
@@ -340,9 +403,10 @@ impl CellList {
         k * rows / self.strips..(k + 1) * rows / self.strips
     }
 
-    /// Emits the pairs of the particles in cell rows `rows` along the last
-    /// axis (y in 2D, z in 3D), in cell order, into `out`.
-    fn emit_rows<const D: usize>(&self, rows: std::ops::Range<usize>, out: &mut Vec<Pair>) {
+    /// Calls `f(a, kept)` for each sorted particle `a` of cell rows `rows`
+    /// along the last axis (y in 2D, z in 3D), in cell order, with its
+    /// neighbours in later slots closer than the radius (`dx` from `a`).
+    fn visit_rows<const D: usize>(&self, rows: std::ops::Range<usize>, mut f: impl FnMut(usize, &[Candidate<D>])) {
         let r2max = self.radius * self.radius;
         let mut stencil: Vec<(std::ops::Range<usize>, [f64; 3])> = Vec::with_capacity(50);
         // Candidates of one particle, written unconditionally and kept by advancing
@@ -380,17 +444,7 @@ impl CellList {
                                 kept += usize::from(r2 < r2max);
                             }
                         }
-                        let oa = self.order[a];
-                        out.extend(cand[..kept].iter().map(|c| {
-                            let ob = self.order[c.slot as usize];
-                            let sign = if oa < ob { 1.0 } else { -1.0 };
-                            Pair {
-                                i: oa.min(ob),
-                                j: oa.max(ob),
-                                r: c.r2.sqrt(),
-                                dx: Vec3::from_fn(|k, _| if k < D { sign * c.dx[k] } else { 0.0 }),
-                            }
-                        }));
+                        f(a, &cand[..kept]);
                     }
                 }
             }

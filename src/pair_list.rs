@@ -144,23 +144,49 @@ impl PairList {
         self.strips.len().saturating_sub(1).max(1)
     }
 
-    /// The pairs of `from` that `keep` accepts, in the same strips. The list
-    /// grows to what it holds (and 1/32 more for the steps after), not to
-    /// the next power of two: a pair is 40 bytes and lists are kept across
-    /// steps, so doubling would cost up to 20 bytes a pair.
-    pub fn filter_from(&mut self, from: &PairList, keep: impl Fn(&Pair) -> bool) {
+    /// The pairs of `from` that `keep` accepts, in the same strips and order,
+    /// on every core: each strip counts what it keeps, then writes it at its
+    /// place. The list grows to what it holds (and 1/32 more for the steps
+    /// after), not to the next power of two: a pair is 40 bytes and lists
+    /// are kept across steps, so doubling would cost up to 20 bytes a pair.
+    pub fn filter_from(&mut self, from: &PairList, keep: impl Fn(&Pair) -> bool + Sync) {
+        let ranges: Vec<Range<usize>> = from.strip_ranges().collect();
+        let counts: Vec<usize> = ranges
+            .par_iter()
+            .with_max_len(1)
+            .map(|r| from.pairs[r.clone()].iter().filter(|p| keep(p)).count())
+            .collect();
+        let kept: usize = counts.iter().sum();
         self.pairs.clear();
-        let kept = from.pairs.iter().filter(|p| keep(p)).count();
         if kept > self.pairs.capacity() {
             self.pairs.reserve_exact(kept + kept / 32);
         }
-        let mut starts = Vec::with_capacity(from.strips.len());
-        for (k, r) in from.strip_ranges().enumerate() {
+        let mut starts = Vec::with_capacity(ranges.len());
+        let mut rest = &mut self.pairs.spare_capacity_mut()[..kept];
+        let mut chunks = Vec::with_capacity(ranges.len());
+        for (k, &n) in counts.iter().enumerate() {
             if k > 0 {
-                starts.push(self.pairs.len());
+                starts.push(kept - rest.len());
             }
-            self.pairs.extend(from.pairs[r].iter().filter(|p| keep(p)));
+            let (chunk, tail) = rest.split_at_mut(n);
+            chunks.push(chunk);
+            rest = tail;
         }
+        chunks
+            .into_par_iter()
+            .zip(ranges.par_iter())
+            .with_max_len(1)
+            .for_each(|(chunk, r)| {
+                let mut w = 0;
+                for p in from.pairs[r.clone()].iter().filter(|p| keep(p)) {
+                    chunk[w].write(*p);
+                    w += 1;
+                }
+                assert_eq!(w, chunk.len(), "`keep` answered differently on a second call");
+            });
+        // SAFETY: each strip's chunk was written in full (asserted), and the
+        // chunks tile the first `kept` slots; Pair is Copy.
+        unsafe { self.pairs.set_len(kept) };
         let mut strip_of = std::mem::take(&mut self.strip_of);
         strip_of.clone_from(&from.strip_of);
         self.set_strips(&starts, strip_of);
