@@ -17,6 +17,7 @@
 //! serial loop. Floating-point addition is not associative; this is what
 //! makes a run's bits independent of `--threads`.
 
+use crate::kernels::BATCH;
 use crate::neighbours::Pair;
 use crate::operators::PairCoefficients;
 use rayon::prelude::*;
@@ -82,6 +83,23 @@ impl Radial {
         match self {
             Radial::Grad => c.grad_radial(r),
             Radial::Lap => c.lap_radial(r),
+        }
+    }
+
+    /// `g` or `l` of `c` at each pair's `r`, into `out` (as long): one call
+    /// through `c` for the batch.
+    #[inline]
+    pub fn of_pairs<C: PairCoefficients + ?Sized>(self, c: &C, pairs: &[Pair], out: &mut [f64]) {
+        let mut r = [0.0; BATCH];
+        for (pairs, out) in pairs.chunks(BATCH).zip(out.chunks_mut(BATCH)) {
+            for (r, p) in r.iter_mut().zip(pairs) {
+                *r = p.r;
+            }
+            let r = &r[..pairs.len()];
+            match self {
+                Radial::Grad => c.grad_radial_batch(r, out),
+                Radial::Lap => c.lap_radial_batch(r, out),
+            }
         }
     }
 }
@@ -251,8 +269,22 @@ impl PairList {
         combine: impl Fn(&mut T, T) + Sync,
         f: impl Fn(&Pair, &mut T, &mut T) + Sync,
     ) {
+        self.for_each_pair_with(out, identity, combine, |_, _| {}, |p, _, a, b| f(p, a, b));
+    }
+
+    /// As `for_each_pair`, `f` also given a number per pair that `pre` puts
+    /// in `k[x]` for each batch of at most `BATCH` pairs beforehand (a
+    /// weight or kernel asked once a batch, see [`Radial::of_pairs`]).
+    pub fn for_each_pair_with<T: Send + Sync + Copy>(
+        &self,
+        out: &mut [T],
+        identity: T,
+        combine: impl Fn(&mut T, T) + Sync,
+        pre: impl Fn(&[Pair], &mut [f64]) + Sync,
+        f: impl Fn(&Pair, f64, &mut T, &mut T) + Sync,
+    ) {
         if self.strip_of.is_empty() {
-            self.for_each_pair_split(out, [&mut [], &mut []], f);
+            self.split_loop(out, [&mut [], &mut []], pre, f);
             return;
         }
         let n = out.len();
@@ -277,7 +309,7 @@ impl PairList {
         // SAFETY: every slot now holds a T; T is Copy, so nothing is dropped.
         let spills = unsafe { std::slice::from_raw_parts_mut(slots.as_mut_ptr() as *mut T, 2 * n) };
         let (next, wrap) = spills.split_at_mut(n);
-        self.for_each_pair_split(out, [next, wrap], f);
+        self.split_loop(out, [next, wrap], pre, f);
         let (next, wrap) = (&*next, &*wrap);
         par_for_each(out, |i, o| {
             combine(o, next[i]);
@@ -286,7 +318,8 @@ impl PairList {
     }
 
     /// `for_each_pair` over the pairs where `c`'s radial function `which` is
-    /// not zero, handing `f` its value `k(r)`: the loop of every pair operator.
+    /// not zero, handing `f` its value `k(r)`: the loop of every pair
+    /// operator. `k` is asked a batch of pairs at a time ([`Radial::of_pairs`]).
     pub fn for_each_weighted_pair<T: Send + Sync + Copy, C: PairCoefficients + ?Sized>(
         &self,
         (c, which): (&C, Radial),
@@ -294,12 +327,38 @@ impl PairList {
         (identity, combine): (T, impl Fn(&mut T, T) + Sync),
         f: impl Fn(&Pair, f64, &mut T, &mut T) + Sync,
     ) {
-        self.for_each_pair(out, identity, combine, |p, a, b| {
-            let k = which.of(c, p.r);
-            if k != 0.0 {
-                f(p, k, a, b);
-            }
-        });
+        self.for_each_pair_with(
+            out,
+            identity,
+            combine,
+            |pairs, k| which.of_pairs(c, pairs, k),
+            |p, k, a, b| {
+                if k != 0.0 {
+                    f(p, k, a, b);
+                }
+            },
+        );
+    }
+
+    /// As `for_each_weighted_pair`, leaving the spills uncombined (see
+    /// `for_each_pair_split`).
+    pub fn for_each_weighted_pair_split<T: Send, C: PairCoefficients + ?Sized>(
+        &self,
+        (c, which): (&C, Radial),
+        out: &mut [T],
+        spills: [&mut [T]; 2],
+        f: impl Fn(&Pair, f64, &mut T, &mut T) + Sync,
+    ) {
+        self.split_loop(
+            out,
+            spills,
+            |pairs, k| which.of_pairs(c, pairs, k),
+            |p, k, a, b| {
+                if k != 0.0 {
+                    f(p, k, a, b);
+                }
+            },
+        );
     }
 
     /// As `for_each_pair`, leaving the spills uncombined (each must be as long
@@ -309,6 +368,19 @@ impl PairList {
         out: &mut [T],
         spills: [&mut [T]; 2],
         f: impl Fn(&Pair, &mut T, &mut T) + Sync,
+    ) {
+        self.split_loop(out, spills, |_, _| {}, |p, _, a, b| f(p, a, b));
+    }
+
+    /// The loop under every other: each strip's pairs in order, a batch of
+    /// at most `BATCH` at a time, `pre` filling a number per pair of the
+    /// batch, then `f` per pair.
+    fn split_loop<T: Send>(
+        &self,
+        out: &mut [T],
+        spills: [&mut [T]; 2],
+        pre: impl Fn(&[Pair], &mut [f64]) + Sync,
+        f: impl Fn(&Pair, f64, &mut T, &mut T) + Sync,
     ) {
         let len = out.len();
         let [next, wrap] = spills;
@@ -325,15 +397,20 @@ impl PairList {
         ];
         let run = |k: usize, range: Range<usize>| {
             let views = &views;
-            for p in &self.pairs[range] {
-                let (i, j) = (p.i as usize, p.j as usize);
-                assert!(i != j && i < len && j < len, "pair ({i}, {j}) of {len} particles");
-                let (ti, tj) = (self.target(k, i), self.target(k, j));
-                // SAFETY: i ≠ j, both in bounds of their arrays (asserted); no other
-                // task writes the same element of the same array (module comment,
-                // checked by `target`).
-                let (a, b) = unsafe { (&mut *views[ti as usize].0.add(i), &mut *views[tj as usize].0.add(j)) };
-                f(p, a, b);
+            let mut values = [0.0; BATCH];
+            for batch in self.pairs[range].chunks(BATCH) {
+                let values = &mut values[..batch.len()];
+                pre(batch, values);
+                for (p, &v) in batch.iter().zip(values.iter()) {
+                    let (i, j) = (p.i as usize, p.j as usize);
+                    assert!(i != j && i < len && j < len, "pair ({i}, {j}) of {len} particles");
+                    let (ti, tj) = (self.target(k, i), self.target(k, j));
+                    // SAFETY: i ≠ j, both in bounds of their arrays (asserted); no other
+                    // task writes the same element of the same array (module comment,
+                    // checked by `target`).
+                    let (a, b) = unsafe { (&mut *views[ti as usize].0.add(i), &mut *views[tj as usize].0.add(j)) };
+                    f(p, v, a, b);
+                }
             }
         };
         if self.strip_of.is_empty() {

@@ -9,7 +9,7 @@
 //! interpolated by cubic Hermite with the exact derivatives.
 
 use super::quadrature::integrate;
-use super::{Kernel, Weight};
+use super::{Kernel, Weight, BATCH};
 use crate::geometry::Dim;
 
 /// Smallest `q` of the tables; below it, see `GradKernel::value`, `LapKernel::value`.
@@ -367,6 +367,8 @@ pub struct KernelWeight<K> {
     moments: [f64; 4],
     /// The kernel's breakpoints, copied (the weight is not smooth there either).
     breaks: Vec<f64>,
+    /// `d`, the kernel's dimension (asked once, not at every `w`).
+    d: f64,
 }
 
 /// `w^∇(q) = −(q/d) W̃'(q)` (eq. 28), `d` the kernel's dimension.
@@ -386,11 +388,13 @@ where
 {
     pub fn new(kernel: K, kind: FromKernel) -> KernelWeight<K> {
         let breaks = kernel.breakpoints().to_vec();
+        let d = kernel.dim().df();
         let mut kw = KernelWeight {
             kernel,
             kind,
             moments: [0.0; 4],
             breaks,
+            d,
         };
         let bp = kw.breaks.clone();
         let moment = |dim: Dim, n: i32| {
@@ -407,7 +411,7 @@ where
         kw
     }
     fn d(&self) -> f64 {
-        self.kernel.dim().df()
+        self.d
     }
     fn w_inside(&self, q: f64) -> f64 {
         match self.kind {
@@ -435,6 +439,34 @@ where
             return 0.0;
         }
         self.w_inside(q)
+    }
+    fn w_batch(&self, q: &[f64], out: &mut [f64]) {
+        // The kernel in one call a batch; `q ≥ 1` asked at 0 (inside every
+        // kernel's domain, a table's too) and answered 0, as `w` does. Each
+        // value is `w`'s, to the bit.
+        let d = self.d;
+        for (q, out) in q.chunks(BATCH).zip(out.chunks_mut(BATCH)) {
+            let mut at = [0.0; BATCH];
+            for (a, &q) in at.iter_mut().zip(q) {
+                *a = if q >= 1.0 { 0.0 } else { q };
+            }
+            let at = &at[..q.len()];
+            match self.kind {
+                FromKernel::Value => self.kernel.value_batch(at, out),
+                _ => self.kernel.derivative_over_q_batch(at, out),
+            }
+            for (o, &q) in out.iter_mut().zip(q) {
+                *o = if q >= 1.0 {
+                    0.0
+                } else {
+                    match self.kind {
+                        FromKernel::Grad => -(q * q / d) * *o,
+                        FromKernel::Lap => -d * *o,
+                        FromKernel::Value => *o,
+                    }
+                };
+            }
+        }
     }
     fn dw(&self, q: f64) -> f64 {
         if q >= 1.0 {

@@ -80,6 +80,10 @@ pub struct UnknownName {
     pub valid: Vec<&'static str>,
 }
 
+/// Pairs a batch call of a kernel, weight or operator evaluates at most at
+/// once (its scratch lives on the stack).
+pub const BATCH: usize = 128;
+
 /// An MPS weight `w(q)`, zero for `q ≥ 1` (Koshizuka & Oka 1996).
 pub trait Weight: Send + Sync {
     /// The name a scene file uses.
@@ -92,6 +96,13 @@ pub trait Weight: Send + Sync {
     fn a0(&self, dim: Dim) -> f64;
     /// `A_2 = S_d ∫_0^1 w(q) q^(d+1) dq` (docs/MATH.md, Notation).
     fn a2(&self, dim: Dim) -> f64;
+    /// [`Weight::w`] of each of `q` into `out` (as long), in one call (see
+    /// [`Kernel::derivative_over_q_batch`]).
+    fn w_batch(&self, q: &[f64], out: &mut [f64]) {
+        for (o, &q) in out.iter_mut().zip(q) {
+            *o = self.w(q);
+        }
+    }
     /// `w'(q)`. Every weight in this crate overrides this with its exact
     /// derivative; the default is a fourth-order central difference (error
     /// `O(1e-3^4 w^(5))`), a fallback for weights defined elsewhere.
@@ -133,6 +144,20 @@ pub trait Kernel: Send + Sync {
     /// kernels override it with a form that does not divide by `q`.
     fn derivative_over_q(&self, q: f64) -> f64 {
         self.derivative(q) / q
+    }
+    /// [`Kernel::value`] of each of `q` into `out` (as long), in one call.
+    fn value_batch(&self, q: &[f64], out: &mut [f64]) {
+        for (o, &q) in out.iter_mut().zip(q) {
+            *o = self.value(q);
+        }
+    }
+    /// [`Kernel::derivative_over_q`] of each of `q` into `out` (as long). One
+    /// call for a batch of pairs: the loop is compiled for each kernel, with
+    /// its function inlined, where a call per pair through `dyn Kernel` is not.
+    fn derivative_over_q_batch(&self, q: &[f64], out: &mut [f64]) {
+        for (o, &q) in out.iter_mut().zip(q) {
+            *o = self.derivative_over_q(q);
+        }
     }
     /// `W̃''(q)`. The default is a fourth-order central difference of
     /// `derivative`; the kernels of this crate override it exactly.

@@ -3,7 +3,7 @@
 //! pair list in parallel ([`PairList::for_each_pair`]: the same bits whatever
 //! the thread count); `out` is overwritten.
 
-use super::pair_coefficients::PairCoefficients;
+use super::pair_coefficients::{Factors, PairCoefficients};
 use crate::geometry::Vec3;
 use crate::neighbours::Pair;
 use crate::pair_list::{adding, par_for_each, PairList, Radial};
@@ -23,13 +23,14 @@ fn scatter<C, T, const SYMMETRIC: bool>(
     T: Copy + Default + Send + Sync + std::ops::AddAssign + std::ops::SubAssign + std::ops::Mul<f64, Output = T>,
 {
     par_for_each(out, |_, o| *o = T::default());
+    let s = Factors::of(c);
     list.for_each_weighted_pair((c, which), out, adding(), |p, k, oi, oj| {
         let t = term(p) * k;
-        *oi += t * c.factor(p.j as usize);
+        *oi += t * s.get(p.j as usize);
         if SYMMETRIC {
-            *oj += t * c.factor(p.i as usize);
+            *oj += t * s.get(p.i as usize);
         } else {
-            *oj -= t * c.factor(p.i as usize);
+            *oj -= t * s.get(p.i as usize);
         }
     });
 }
@@ -73,9 +74,10 @@ pub fn directional_derivative<C: PairCoefficients + ?Sized>(
 ) {
     par_for_each(grad, |_, g| *g = [Vec3::zeros(); 3]);
     let add = |o: &mut [Vec3; 3], s: [Vec3; 3]| o.iter_mut().zip(s).for_each(|(a, b)| *a += b);
+    let s = Factors::of(c);
     list.for_each_weighted_pair((c, Radial::Grad), grad, ([Vec3::zeros(); 3], add), |p, g, gi, gj| {
         let du = u[p.j as usize] - u[p.i as usize];
-        let (fi, fj) = (c.factor(p.i as usize), c.factor(p.j as usize));
+        let (fi, fj) = (s.get(p.i as usize), s.get(p.j as usize));
         for k in 0..dim {
             let t = p.dx * du[k] * g;
             gi[k] += t * fj;
@@ -133,10 +135,11 @@ pub fn add_pmin_term<C: PairCoefficients + ?Sized>(
     phi_min: &[f64],
     out: &mut [Vec3],
 ) {
+    let s = Factors::of(c);
     list.for_each_weighted_pair((c, Radial::Grad), out, adding(), |p, g, oi, oj| {
         let (i, j) = (p.i as usize, p.j as usize);
-        *oi += (g * c.factor(j) * (phi[i] - phi_min[i])) * p.dx;
-        *oj -= (g * c.factor(i) * (phi[j] - phi_min[j])) * p.dx;
+        *oi += (g * s.get(j) * (phi[i] - phi_min[i])) * p.dx;
+        *oj -= (g * s.get(i) * (phi[j] - phi_min[j])) * p.dx;
     });
 }
 

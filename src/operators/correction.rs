@@ -9,7 +9,7 @@
 //! and SPH first-order operators are inconsistent on disordered particles
 //! (Souto-Iglesias et al. 2013), which a Lagrangian flow produces every step.
 
-use super::pair_coefficients::PairCoefficients;
+use super::pair_coefficients::{Factors, PairCoefficients};
 use crate::geometry::{Dim, Vec3};
 use crate::pair_list::{adding, par_for_each, PairList, Radial};
 use nalgebra::{Matrix2, Matrix3};
@@ -37,9 +37,10 @@ fn add_outer<const D: usize>(m: &mut Matrix3<f64>, a: f64, x: &Vec3, y: &Vec3) {
 /// `M_i = Σ_j G_ij (x_j − x_i)(x_j − x_i)ᵀ` (not inverted), overwriting `out`.
 pub fn moment_matrices<C: PairCoefficients + ?Sized>(pairs: &PairList, c: &C, dim: Dim, out: &mut [Matrix3<f64>]) {
     fn sum<const D: usize, C: PairCoefficients + ?Sized>(pairs: &PairList, c: &C, out: &mut [Matrix3<f64>]) {
+        let s = Factors::of(c);
         pairs.for_each_weighted_pair((c, Radial::Grad), out, adding(), |p, g, mi, mj| {
-            add_outer::<D>(mi, g * c.factor(p.j as usize), &p.dx, &p.dx);
-            add_outer::<D>(mj, g * c.factor(p.i as usize), &p.dx, &p.dx);
+            add_outer::<D>(mi, g * s.get(p.j as usize), &p.dx, &p.dx);
+            add_outer::<D>(mj, g * s.get(p.i as usize), &p.dx, &p.dx);
         });
     }
     par_for_each(out, |_, m| *m = Matrix3::zeros());
@@ -169,11 +170,12 @@ pub fn corrected_divergence<C: PairCoefficients + ?Sized>(
     out: &mut [f64],
 ) {
     fn sum<const D: usize, C: PairCoefficients + ?Sized>(pairs: &PairList, u: &[Vec3], c: &C, t: &mut [Matrix3<f64>]) {
+        let s = Factors::of(c);
         pairs.for_each_weighted_pair((c, Radial::Grad), t, adding(), |p, g, ti, tj| {
             let (i, j) = (p.i as usize, p.j as usize);
             let du = u[j] - u[i];
-            add_outer::<D>(ti, g * c.factor(j), &p.dx, &du);
-            add_outer::<D>(tj, g * c.factor(i), &p.dx, &du);
+            add_outer::<D>(ti, g * s.get(j), &p.dx, &du);
+            add_outer::<D>(tj, g * s.get(i), &p.dx, &du);
         });
     }
     par_for_each(tensor, |_, m| *m = Matrix3::zeros());

@@ -22,7 +22,7 @@ pub use correction::{
 };
 pub use interpolation::Interpolator;
 pub use mps::{mps_constants, mps_constants_of, AsDynWeight, MpsOperators, Normalisation, OperatorConstants};
-pub use pair_coefficients::{laplacian_entries, PairCoefficients};
+pub use pair_coefficients::{laplacian_entries, Factors, PairCoefficients};
 pub use sph::{sph_density, SphOperators, Volumes};
 
 /// Why an operator cannot be built or applied.

@@ -3,7 +3,7 @@
 
 use super::pair_coefficients::PairCoefficients;
 use crate::geometry::Dim;
-use crate::kernels::{MpsConstants, SelfTerm, Weight};
+use crate::kernels::{MpsConstants, SelfTerm, Weight, BATCH};
 use crate::neighbours::Pair;
 use std::sync::Arc;
 
@@ -261,6 +261,51 @@ impl<W: Weight + ?Sized> PairCoefficients for MpsOperators<W> {
     #[inline]
     fn factor(&self, _j: usize) -> f64 {
         1.0
+    }
+    fn constant_factor(&self) -> Option<f64> {
+        Some(1.0)
+    }
+    fn grad_radial_batch(&self, r: &[f64], out: &mut [f64]) {
+        // The weight in one call a batch; `r ≥ r_e` asked at q = 1 (w = 0)
+        // and answered 0, as `grad_radial` does.
+        for (r, out) in r.chunks(BATCH).zip(out.chunks_mut(BATCH)) {
+            let mut q = [1.0; BATCH];
+            for (q, &r) in q.iter_mut().zip(r) {
+                if r < self.re_grad {
+                    *q = r * self.inv_re[0];
+                }
+            }
+            self.weight.w_batch(&q[..r.len()], out);
+            for (o, &r) in out.iter_mut().zip(r) {
+                *o = if r < self.re_grad {
+                    self.grad_factor * *o / (r * r)
+                } else {
+                    0.0
+                };
+            }
+        }
+    }
+    fn lap_radial_batch(&self, r: &[f64], out: &mut [f64]) {
+        if self.hl.is_some() {
+            for (o, &r) in out.iter_mut().zip(r) {
+                *o = self.lap_radial(r);
+            }
+            return;
+        }
+        for (r, out) in r.chunks(BATCH).zip(out.chunks_mut(BATCH)) {
+            let mut q = [1.0; BATCH];
+            for (q, &r) in q.iter_mut().zip(r) {
+                // As `lap_radial`: a NaN distance is asked, and answers NaN.
+                if r >= self.re_lap {
+                    continue;
+                }
+                *q = r * self.inv_re[1];
+            }
+            self.lap_weight.w_batch(&q[..r.len()], out);
+            for (o, &r) in out.iter_mut().zip(r) {
+                *o = if r >= self.re_lap { 0.0 } else { self.lap_factor * *o };
+            }
+        }
     }
     fn grad_radius(&self) -> f64 {
         self.re_grad

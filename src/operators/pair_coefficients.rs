@@ -19,6 +19,26 @@ pub trait PairCoefficients: Sync {
     fn lap_radial(&self, r: f64) -> f64;
     /// `s_j`: 1 in MPS, the particle volume `V_j = m_j/ρ_j` in ISPH.
     fn factor(&self, j: usize) -> f64;
+    /// `s`, when `factor` is the same for every particle (MPS: 1; uniform
+    /// ISPH volumes): a loop then multiplies by it, not asking per pair.
+    fn constant_factor(&self) -> Option<f64> {
+        None
+    }
+    /// `g(r)` of each of `r` into `out` (as long), in one call: the loops of
+    /// the pair operators call through `dyn PairCoefficients`, and a call
+    /// per pair (with the weight's and kernel's behind it) is not inlined.
+    /// Each value is `grad_radial`'s, to the bit.
+    fn grad_radial_batch(&self, r: &[f64], out: &mut [f64]) {
+        for (o, &r) in out.iter_mut().zip(r) {
+            *o = self.grad_radial(r);
+        }
+    }
+    /// `l(r)` of each of `r` into `out`, as [`PairCoefficients::grad_radial_batch`].
+    fn lap_radial_batch(&self, r: &[f64], out: &mut [f64]) {
+        for (o, &r) in out.iter_mut().zip(r) {
+            *o = self.lap_radial(r);
+        }
+    }
     /// Support of `g`.
     fn grad_radius(&self) -> f64;
     /// Support of `l`.
@@ -34,6 +54,31 @@ pub trait PairCoefficients: Sync {
     /// `L_ij`.
     fn lap(&self, r: f64, j: usize) -> f64 {
         self.lap_radial(r) * self.factor(j)
+    }
+}
+
+/// `s_j` of `c`, asked of `c` once when it is one number for every
+/// particle ([`PairCoefficients::constant_factor`]), else per particle.
+pub struct Factors<'a, C: ?Sized> {
+    c: &'a C,
+    constant: Option<f64>,
+}
+
+impl<'a, C: PairCoefficients + ?Sized> Factors<'a, C> {
+    pub fn of(c: &'a C) -> Factors<'a, C> {
+        Factors {
+            c,
+            constant: c.constant_factor(),
+        }
+    }
+
+    /// `s_j`, the value `c.factor(j)` gives.
+    #[inline]
+    pub fn get(&self, j: usize) -> f64 {
+        match self.constant {
+            Some(s) => s,
+            None => self.c.factor(j),
+        }
     }
 }
 

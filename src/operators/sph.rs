@@ -5,7 +5,7 @@ use super::mps::Normalisation;
 use super::pair_coefficients::PairCoefficients;
 use crate::geometry::Dim;
 use crate::kernels::lattice::lattice_second_moment;
-use crate::kernels::{Kernel, TableKernel, Weight};
+use crate::kernels::{Kernel, TableKernel, Weight, BATCH};
 use crate::neighbours::Pair;
 use std::sync::Arc;
 
@@ -175,11 +175,41 @@ impl<KG: Kernel + ?Sized, KL: Kernel + ?Sized> PairCoefficients for SphOperators
     fn factor(&self, j: usize) -> f64 {
         self.volumes.get(j)
     }
+    fn constant_factor(&self) -> Option<f64> {
+        match self.volumes {
+            Volumes::Uniform(v) => Some(v),
+            Volumes::PerParticle(_) => None,
+        }
+    }
+    fn grad_radial_batch(&self, r: &[f64], out: &mut [f64]) {
+        radial_batch(&*self.grad_kernel, self.h_grad, self.inv_h[0], self.grad_factor, r, out);
+    }
+    fn lap_radial_batch(&self, r: &[f64], out: &mut [f64]) {
+        radial_batch(&*self.lap_kernel, self.h_lap, self.inv_h[1], self.lap_factor, r, out);
+    }
     fn grad_radius(&self) -> f64 {
         self.h_grad
     }
     fn lap_radius(&self) -> f64 {
         self.h_lap
+    }
+}
+
+/// `factor · W̃'(r/h)/(r/h)` for `r < h`, else 0, of each of `r`: the kernel
+/// in one call a batch, `r ≥ h` asked at q = 0 and answered 0, each value
+/// that of `grad_radial` or `lap_radial` to the bit.
+fn radial_batch<K: Kernel + ?Sized>(kernel: &K, h: f64, inv_h: f64, factor: f64, r: &[f64], out: &mut [f64]) {
+    for (r, out) in r.chunks(BATCH).zip(out.chunks_mut(BATCH)) {
+        let mut q = [0.0; BATCH];
+        for (q, &r) in q.iter_mut().zip(r) {
+            if r < h {
+                *q = r * inv_h;
+            }
+        }
+        kernel.derivative_over_q_batch(&q[..r.len()], out);
+        for (o, &r) in out.iter_mut().zip(r) {
+            *o = if r < h { factor * *o } else { 0.0 };
+        }
     }
 }
 

@@ -10,6 +10,7 @@ use super::nullspace::NullSpace;
 use super::session::{cstring, Session};
 use super::vector::{to_petsc_int, Vector};
 use petsc_sys as ffi;
+use rayon::prelude::*;
 use std::ops::Range;
 use std::path::Path;
 
@@ -200,27 +201,26 @@ impl<'s> Matrix<'s> {
         let mut g = [local as f64];
         session.allreduce_sum(&mut g)?;
         let n_global = g[0] as i64;
-        for r in 0..local {
+        // Every row checked, on every core; the first bad row is reported.
+        let bad_row = |r: usize| -> Option<String> {
             let (a, b) = (row_ptr[r], row_ptr[r + 1]);
-            if a > b {
-                return Err(Error::invalid(
-                    "Matrix::from_csr_values",
-                    format!("row_ptr decreases at local row {r}"),
+            if a < 0 || a > b || b as usize > cols.len() {
+                return Some(format!(
+                    "row_ptr decreases at local row {r} or passes cols.len() = {}",
+                    cols.len()
                 ));
             }
             let row = &cols[a as usize..b as usize];
             if let Some(&c) = row.iter().find(|&&c| c < 0 || c as i64 >= n_global) {
-                return Err(Error::invalid(
-                    "Matrix::from_csr_values",
-                    format!("local row {r}: column {c} outside 0..{n_global}"),
-                ));
+                return Some(format!("local row {r}: column {c} outside 0..{n_global}"));
             }
             if row.windows(2).any(|w| w[0] >= w[1]) {
-                return Err(Error::invalid(
-                    "Matrix::from_csr_values",
-                    format!("local row {r}: columns not strictly increasing"),
-                ));
+                return Some(format!("local row {r}: columns not strictly increasing"));
             }
+            None
+        };
+        if let Some(message) = (0..local).into_par_iter().with_min_len(1024).find_map_first(bad_row) {
+            return Err(Error::invalid("Matrix::from_csr_values", message));
         }
         let mut raw: ffi::Mat = std::ptr::null_mut();
         let arrays: Held = if session.size() == 1 {

@@ -5,7 +5,7 @@
 
 use crate::geometry::{Dim, Vec3};
 use crate::kernels::lattice::{MpsConstants, SelfTerm};
-use crate::kernels::{mps_weights, sph, table, FromKernel, Kernel, KernelWeight, TableKernel, Weight};
+use crate::kernels::{mps_weights, sph, table, FromKernel, Kernel, KernelWeight, TableKernel, Weight, BATCH};
 use crate::neighbours::Pair;
 use crate::operators::{self, MpsOperators, PairCoefficients, SphOperators, Volumes};
 use crate::pair_list::{par_for_each, PairList};
@@ -210,9 +210,24 @@ impl DensitySum {
     }
 
     fn ratio(&self, pairs: &PairList, ratio: &mut [f64], count: &mut [u32], acc: &mut Vec<(f64, u32)>) {
-        type Shape<'a> = Box<dyn Fn(f64) -> f64 + Sync + 'a>;
+        // The shape at each pair of a batch, in one call of the weight or
+        // kernel (pairs beyond the radius asked inside its domain, unused).
+        type Shape<'a> = Box<dyn Fn(&[Pair], &mut [f64]) + Sync + 'a>;
         let (radius, self_w, scale, w): (f64, f64, f64, Shape) = match self {
-            DensitySum::Weight { weight, re, self_w, n0 } => (*re, *self_w, *n0, Box::new(move |r| weight.w(r / re))),
+            DensitySum::Weight { weight, re, self_w, n0 } => (
+                *re,
+                *self_w,
+                *n0,
+                Box::new(move |pairs, out| {
+                    let mut q = [1.0; BATCH];
+                    for (q, p) in q.iter_mut().zip(pairs) {
+                        if p.r < *re {
+                            *q = p.r / re;
+                        }
+                    }
+                    weight.w_batch(&q[..pairs.len()], out);
+                }),
+            ),
             DensitySum::Kernel {
                 kernel,
                 h,
@@ -220,7 +235,23 @@ impl DensitySum {
                 sum0,
             } => {
                 let hd = h.powi(kernel.dim().d() as i32);
-                (*h, *self_w, *sum0, Box::new(move |r| kernel.value(r / h) / hd))
+                (
+                    *h,
+                    *self_w,
+                    *sum0,
+                    Box::new(move |pairs, out| {
+                        let mut q = [0.0; BATCH];
+                        for (q, p) in q.iter_mut().zip(pairs) {
+                            if p.r < *h {
+                                *q = p.r / h;
+                            }
+                        }
+                        kernel.value_batch(&q[..pairs.len()], out);
+                        for o in out.iter_mut() {
+                            *o /= hd;
+                        }
+                    }),
+                )
             }
         };
         // The sum and the count of each particle, side by side for one pass.
@@ -230,9 +261,8 @@ impl DensitySum {
             o.0 += s.0;
             o.1 += s.1;
         };
-        pairs.for_each_pair(acc, (0.0, 0), combine, |p, ai, aj| {
+        pairs.for_each_pair_with(acc, (0.0, 0), combine, w, |p, w, ai, aj| {
             if p.r < radius {
-                let w = w(p.r);
                 ai.0 += w;
                 aj.0 += w;
                 ai.1 += 1;

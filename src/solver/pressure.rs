@@ -12,8 +12,8 @@
 //! count stays near the one just after the last setup.
 
 use super::mirror::MirrorEntry;
-use crate::operators::PairCoefficients;
-use crate::pair_list::{as_atomic_f64, as_atomic_i32, PairList, MIN_PARTICLES_PER_TASK};
+use crate::operators::{Factors, PairCoefficients};
+use crate::pair_list::{as_atomic_f64, as_atomic_i32, PairList, Radial, MIN_PARTICLES_PER_TASK};
 use crate::parallel::Halo;
 use crate::petsc::{ArrayBin, Ksp, KspConfig, Matrix, NullSpace, Session, SolveStats};
 use anyhow::{Context, Result};
@@ -322,17 +322,14 @@ impl<'s> PressureSolver<'s> {
                 vals[*at as usize].store(v.to_bits(), Ordering::Relaxed);
                 *at += 1;
             };
-            pairs.for_each_pair_split(mine, [next, wrap], |p, si, sj| {
+            let s = Factors::of(ops);
+            pairs.for_each_weighted_pair_split((ops, Radial::Lap), mine, [next, wrap], |p, l, si, sj| {
                 let (i, j) = (p.i as usize, p.j as usize);
                 let (ri, rj) = (row_of[i], row_of[j]);
                 if ri < 0 && rj < 0 {
                     return;
                 }
-                let l = ops.lap_radial(p.r);
-                if l == 0.0 {
-                    return;
-                }
-                let (lij, lji) = (l * ops.factor(j), l * ops.factor(i));
+                let (lij, lji) = (l * s.get(j), l * s.get(i));
                 if ri >= 0 && own(ri) {
                     si.diag += lij;
                     if rj >= 0 {

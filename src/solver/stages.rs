@@ -4,10 +4,11 @@
 
 use crate::geometry::{Domain, Vec3};
 use crate::neighbours::Pair;
-use crate::operators::{self, PairCoefficients};
-use crate::pair_list::{par_for_each, PairList, Radial};
+use crate::operators::{self, Factors, PairCoefficients};
+use crate::pair_list::{par_for_each, PairList, Radial, MIN_PARTICLES_PER_TASK};
 use crate::particles::Kind;
 use crate::scene::{Pressure, Source};
+use rayon::prelude::*;
 
 /// What the PPE sources read, per particle: `⟨∇·u*⟩`, `n*/n0`, `n^n/n0` (the
 /// last step's) and `(1/n0) Dn*/Dt`; the sources that do not need a field
@@ -72,14 +73,15 @@ pub fn shifting<C: PairCoefficients + ?Sized>(
         o.0 += s.0;
         o.1 |= s.1;
     };
+    let s = Factors::of(ops);
     pairs.for_each_weighted_pair(
         (ops, Radial::Grad),
         grad_c,
         ((Vec3::zeros(), false), combine),
         |p, g, gi, gj| {
             let (i, j) = (p.i as usize, p.j as usize);
-            gi.0 += (g * ops.factor(j)) * p.dx;
-            gj.0 -= (g * ops.factor(i)) * p.dx;
+            gi.0 += (g * s.get(j)) * p.dx;
+            gj.0 -= (g * s.get(i)) * p.dx;
             if let Some(fs) = free_surface {
                 if fs[i] && kind[i] == Kind::Fluid {
                     gj.1 = true;
@@ -277,7 +279,13 @@ pub fn collisions(pairs: &[Pair], (id, kind): (&[u32], &[Kind]), u: &mut [Vec3],
         let (a, b) = (id[p.i as usize], id[p.j as usize]);
         (a.min(b), a.max(b))
     };
-    let mut close: Vec<&Pair> = pairs.iter().filter(|p| p.r < distance && p.r > 0.0).collect();
+    // Every pair read, few kept: on every core (the order of `close` does not
+    // matter, it is sorted by the ids next).
+    let mut close: Vec<&Pair> = pairs
+        .par_iter()
+        .with_min_len(4 * MIN_PARTICLES_PER_TASK)
+        .filter(|p| p.r < distance && p.r > 0.0)
+        .collect();
     close.sort_unstable_by_key(|p| key(p));
     let mut count = 0;
     for p in close {
