@@ -16,7 +16,7 @@ pub enum Kind {
 }
 
 /// All particles of a run. Every `Vec` has one entry per particle.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Debug, Default, PartialEq)]
 pub struct Particles {
     /// Stable identity (index at creation), for diagnostics and output.
     pub id: Vec<u32>,
@@ -31,6 +31,27 @@ pub struct Particles {
     pub n: Vec<f64>,
     /// Free-surface flag of the last PPE (`P = 0` was imposed).
     pub free_surface: Vec<bool>,
+}
+
+impl Clone for Particles {
+    fn clone(&self) -> Particles {
+        let mut p = Particles::default();
+        p.clone_from(self);
+        p
+    }
+
+    /// Field by field into the arrays already there: the run keeps its last
+    /// good state this way every step, with no allocation once sizes settle
+    /// (the derived `clone_from` allocated a whole new copy each time).
+    fn clone_from(&mut self, source: &Particles) {
+        self.id.clone_from(&source.id);
+        self.kind.clone_from(&source.kind);
+        self.x.clone_from(&source.x);
+        self.u.clone_from(&source.u);
+        self.p.clone_from(&source.p);
+        self.n.clone_from(&source.n);
+        self.free_surface.clone_from(&source.free_surface);
+    }
 }
 
 impl Particles {

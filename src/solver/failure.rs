@@ -5,6 +5,7 @@
 
 use crate::geometry::{Domain, Vec3};
 use crate::particles::{Kind, Particles};
+use rayon::prelude::*;
 use std::fmt;
 
 /// Why a run stopped.
@@ -83,6 +84,19 @@ pub fn check(
     inside_wall: &[usize],
     (n_max, speed_limit): (f64, f64),
 ) -> Result<(), Failure> {
+    // The usual answer, all well, from one pass on every core over the very
+    // tests below; the report, in its order of reasons, only when a particle
+    // fails one of them.
+    let suspect = |i: usize| {
+        let finite =
+            state.x[i].iter().all(|v| v.is_finite()) && state.u[i].iter().all(|v| v.is_finite()) && state.p[i].is_finite();
+        let fluid = state.kind[i] == Kind::Fluid;
+        !finite
+            || (fluid && (!domain.contains(&state.x[i]) || state.u[i].norm() > speed_limit || state.n[i] > n_max))
+    };
+    if inside_wall.is_empty() && !(0..state.len()).into_par_iter().with_min_len(4096).any(suspect) {
+        return Ok(());
+    }
     let fail = |reason: String, particles: Vec<u32>| {
         Err(Failure {
             step,

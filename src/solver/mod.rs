@@ -30,7 +30,8 @@ pub use stages::WallPlane;
 use crate::geometry::{Domain, Vec3};
 use crate::neighbours::CellList;
 use crate::operators::{self, lsmps};
-use crate::pair_list::{par_for_each, PairList};
+use rayon::prelude::*;
+use crate::pair_list::{par_for_each, PairList, MIN_PARTICLES_PER_TASK};
 use crate::parallel::Halo;
 use crate::particles::{Kind, Particles};
 use crate::petsc::Session;
@@ -407,10 +408,13 @@ impl<'s> Projection<'s> {
         let t = Instant::now();
         self.x_old.clone_from(&state.x);
         self.u_old.clone_from(&state.u);
-        for i in 0..n {
-            if state.kind[i] == Kind::Fluid {
-                state.x[i] += dt * state.u[i];
-            }
+        {
+            let (u, kind) = (&state.u, &state.kind);
+            par_for_each(&mut state.x, |i, x| {
+                if kind[i] == Kind::Fluid {
+                    *x += dt * u[i];
+                }
+            });
         }
         stages::wrap_periodic(&self.domain, &mut state.x);
         self.cells.pair_list(&state.x, &mut self.pairs)?;
@@ -942,9 +946,11 @@ pub fn max_speed(state: &Particles) -> f64 {
 
 /// Largest `|u|` over the fluid particles of `(u, kind)`.
 fn fluid_speed_max(u: &[Vec3], kind: &[Kind]) -> f64 {
-    u.iter()
+    // On every core: `max` is exact in any order (and drops a NaN in any order).
+    u.par_iter()
         .zip(kind)
+        .with_min_len(MIN_PARTICLES_PER_TASK)
         .filter(|(_, &k)| k == Kind::Fluid)
         .map(|(u, _)| u.norm())
-        .fold(0.0, f64::max)
+        .reduce(|| 0.0, f64::max)
 }
