@@ -486,8 +486,12 @@ impl<'s> PressureSolver<'s> {
         let mut w = 0;
         for k in 0..local {
             let (a, l) = (row_ptr[k] as usize, lengths[k] as usize);
-            self.entry_cols.copy_within(a..a + l, w);
-            self.entry_vals.copy_within(a..a + l, w);
+            // Rows with every slot used stay where they are (all of them in a
+            // periodic box, with no images and no repeats): no copy at all.
+            if a != w {
+                self.entry_cols.copy_within(a..a + l, w);
+                self.entry_vals.copy_within(a..a + l, w);
+            }
             w += l;
             compact_ptr.push(w as i32);
         }
