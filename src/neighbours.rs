@@ -13,12 +13,25 @@ use crate::geometry::{Dim, Domain, Vec3};
 use crate::pair_list::PairList;
 
 /// One interacting pair: `i < j`, `dx = x_j − x_i` (minimum image), `r = |dx| < radius`.
+/// 32 bytes: `r` is not stored (a list holds 15 pairs a particle in 2D and is
+/// kept across steps), it is computed where it is needed, the same bits as
+/// the search's own test ([`Pair::r`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pair {
     pub i: u32,
     pub j: u32,
-    pub r: f64,
     pub dx: Vec3,
+}
+
+impl Pair {
+    /// `r = |dx|`, summed in the order the search sums `r²` (x, y, then z;
+    /// z is 0 in 2D, which adds nothing), so exactly the `r` it compared
+    /// with the radius.
+    #[inline]
+    pub fn r(&self) -> f64 {
+        let d = &self.dx;
+        (d.x * d.x + d.y * d.y + d.z * d.z).sqrt()
+    }
 }
 
 /// Why a cell list cannot be built for a domain.
@@ -39,21 +52,16 @@ pub enum NeighbourError {
     TooManyParticles(usize),
 }
 
-/// A pair under test in `emit_pairs`: sorted slot of the neighbour, `r²`, separation.
+/// A pair under test in `emit_pairs`: sorted slot of the neighbour, separation.
 #[derive(Clone, Copy)]
 struct Candidate<const D: usize> {
     slot: u32,
-    r2: f64,
     dx: [f64; D],
 }
 
 impl<const D: usize> Default for Candidate<D> {
     fn default() -> Self {
-        Candidate {
-            slot: 0,
-            r2: 0.0,
-            dx: [0.0; D],
-        }
+        Candidate { slot: 0, dx: [0.0; D] }
     }
 }
 
@@ -392,7 +400,6 @@ impl CellList {
         Pair {
             i: oa.min(ob),
             j: oa.max(ob),
-            r: c.r2.sqrt(),
             dx: Vec3::from_fn(|k, _| if k < D { sign * c.dx[k] } else { 0.0 }),
         }
     }
@@ -440,7 +447,7 @@ impl CellList {
                             for (b, xb) in (sb..).zip(run) {
                                 let dx: [f64; D] = std::array::from_fn(|k| xb[k] - base[k]);
                                 let r2: f64 = dx.iter().map(|v| v * v).sum();
-                                cand[kept] = Candidate { slot: b as u32, r2, dx };
+                                cand[kept] = Candidate { slot: b as u32, dx };
                                 kept += usize::from(r2 < r2max);
                             }
                         }
@@ -537,7 +544,6 @@ mod tests {
                     out.push(Pair {
                         i: i as u32,
                         j: j as u32,
-                        r,
                         dx,
                     });
                 }
@@ -574,7 +580,7 @@ mod tests {
             assert_eq!(key(g), key(w));
             // Same separation up to the rounding of one wrap (a few ulps of the box length).
             assert!((g.dx - w.dx).norm() <= 1e-13, "{g:?} vs {w:?}");
-            assert!((g.r - w.r).abs() <= 1e-13);
+            assert!((g.r() - w.r()).abs() <= 1e-13);
         }
     }
 

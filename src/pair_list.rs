@@ -93,7 +93,7 @@ impl Radial {
         let mut r = [0.0; BATCH];
         for (pairs, out) in pairs.chunks(BATCH).zip(out.chunks_mut(BATCH)) {
             for (r, p) in r.iter_mut().zip(pairs) {
-                *r = p.r;
+                *r = p.r();
             }
             let r = &r[..pairs.len()];
             match self {
@@ -520,7 +520,7 @@ mod tests {
         let mut list = PairList::default();
         cells.pair_list(&x, &mut list).unwrap();
         // Terms of very different sizes: any change of order changes the sums.
-        let term = |p: &Pair| p.r * 10f64.powi((p.i % 29) as i32 - 14);
+        let term = |p: &Pair| p.r() * 10f64.powi((p.i % 29) as i32 - 14);
         let sums: Vec<Vec<f64>> = [1, 2, 3]
             .iter()
             .map(|&threads| {

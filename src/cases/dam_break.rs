@@ -64,7 +64,7 @@ pub fn main_body(
     let mut count = vec![0u32; x.len()];
     if cells.pairs(x, pairs).is_ok() {
         let r = SPRAY_RADIUS * l0;
-        for p in pairs.iter().filter(|p| p.r < r) {
+        for p in pairs.iter().filter(|p| p.r() < r) {
             count[p.i as usize] += 1;
             count[p.j as usize] += 1;
         }

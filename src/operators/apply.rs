@@ -118,7 +118,7 @@ pub fn local_minimum(list: &PairList, phi: &[f64], radius: f64, phi_min: &mut [f
         f64::INFINITY,
         |o, s| *o = o.min(s),
         |p, mi, mj| {
-            if p.r < radius {
+            if p.r() < radius {
                 *mi = mi.min(phi[p.j as usize]);
                 *mj = mj.min(phi[p.i as usize]);
             }

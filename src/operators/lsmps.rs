@@ -36,11 +36,11 @@ pub fn lsmps_rows<C: PairCoefficients + ?Sized>(pairs: &[Pair], c: &C, out: &mut
     let inv_re = 1.0 / re;
     let mut m = vec![SMatrix::<f64, 5, 5>::zeros(); out.len()];
     for p in pairs {
-        let g = c.grad_radial(p.r);
+        let g = c.grad_radial(p.r());
         if g == 0.0 {
             continue;
         }
-        let w2 = g * p.r * p.r;
+        let w2 = g * p.r() * p.r();
         let (i, j) = (p.i as usize, p.j as usize);
         let b = basis(&p.dx, inv_re);
         let bm = basis(&(-p.dx), inv_re);
@@ -104,11 +104,11 @@ fn accumulate<C: PairCoefficients + ?Sized>(pairs: &[Pair], phi: impl Fn(usize) 
     let inv_re = 1.0 / c.grad_radius();
     acc.fill(V5::zeros());
     for p in pairs {
-        let g = c.grad_radial(p.r);
+        let g = c.grad_radial(p.r());
         if g == 0.0 {
             continue;
         }
-        let w2 = g * p.r * p.r;
+        let w2 = g * p.r() * p.r();
         let (i, j) = (p.i as usize, p.j as usize);
         let d = phi(j) - phi(i);
         acc[i] += (w2 * c.factor(j) * d) * basis(&p.dx, inv_re);

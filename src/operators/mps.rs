@@ -231,7 +231,7 @@ impl<W: Weight + ?Sized> MpsOperators<W> {
         };
         out.fill(own);
         for p in pairs {
-            let w = self.weight.w(p.r / re);
+            let w = self.weight.w(p.r() / re);
             out[p.i as usize] += w;
             out[p.j as usize] += w;
         }

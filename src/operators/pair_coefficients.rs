@@ -89,7 +89,7 @@ pub fn laplacian_entries<'a, C: PairCoefficients + ?Sized>(
     c: &'a C,
 ) -> impl Iterator<Item = (&'a Pair, f64, f64)> + 'a {
     pairs.iter().map(move |p| {
-        let l = c.lap_radial(p.r);
+        let l = c.lap_radial(p.r());
         (p, l * c.factor(p.j as usize), l * c.factor(p.i as usize))
     })
 }

@@ -222,8 +222,8 @@ pub fn sph_density<K: Kernel + ?Sized>(pairs: &[Pair], kernel: &K, h: f64, mass:
     for (o, m) in out.iter_mut().zip(mass) {
         *o = m * self_term;
     }
-    for p in pairs.iter().filter(|p| p.r < h) {
-        let w = kernel.value(p.r / h) * inv_hd;
+    for p in pairs.iter().filter(|p| p.r() < h) {
+        let w = kernel.value(p.r() / h) * inv_hd;
         out[p.i as usize] += mass[p.j as usize] * w;
         out[p.j as usize] += mass[p.i as usize] * w;
     }

@@ -161,8 +161,8 @@ impl<'s> Matrix<'s> {
     /// to the allocator. A matrix rebuilt every step then reuses memory
     /// that is already mapped: arrays of tens of megabytes and more come
     /// from `mmap` and go back to the system when freed, and touching them
-    /// afresh each step cost page faults and page clearing, 13 % of a
-    /// single-core tank run at 10⁵–10⁶ particles (perf).
+    /// afresh each step cost page faults and page clearing, 6 % of the
+    /// single-core tank bench at 10⁴–10⁶ particles (perf).
     pub fn from_csr_values_recycled(
         session: &'s Session,
         row_ptr: Vec<i32>,

@@ -201,9 +201,9 @@ impl DensitySum {
                 (*h, 1.0 / (hd1 * sum0), &|q| kernel.derivative(q))
             }
         };
-        for p in pairs.iter().filter(|p| p.r < radius && p.r > 0.0) {
+        for p in pairs.iter().filter(|p| p.r() < radius && p.r() > 0.0) {
             let (i, j) = (p.i as usize, p.j as usize);
-            let v = scale * dw(p.r / radius) * (u[j] - u[i]).dot(&p.dx) / p.r;
+            let v = scale * dw(p.r() / radius) * (u[j] - u[i]).dot(&p.dx) / p.r();
             out[i] += v;
             out[j] += v;
         }
@@ -221,8 +221,8 @@ impl DensitySum {
                 Box::new(move |pairs, out| {
                     let mut q = [1.0; BATCH];
                     for (q, p) in q.iter_mut().zip(pairs) {
-                        if p.r < *re {
-                            *q = p.r / re;
+                        if p.r() < *re {
+                            *q = p.r() / re;
                         }
                     }
                     weight.w_batch(&q[..pairs.len()], out);
@@ -242,8 +242,8 @@ impl DensitySum {
                     Box::new(move |pairs, out| {
                         let mut q = [0.0; BATCH];
                         for (q, p) in q.iter_mut().zip(pairs) {
-                            if p.r < *h {
-                                *q = p.r / h;
+                            if p.r() < *h {
+                                *q = p.r() / h;
                             }
                         }
                         kernel.value_batch(&q[..pairs.len()], out);
@@ -262,7 +262,7 @@ impl DensitySum {
             o.1 += s.1;
         };
         pairs.for_each_pair_with(acc, (0.0, 0), combine, w, |p, w, ai, aj| {
-            if p.r < radius {
+            if p.r() < radius {
                 ai.0 += w;
                 aj.0 += w;
                 ai.1 += 1;

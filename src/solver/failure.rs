@@ -88,11 +88,11 @@ pub fn check(
     // tests below; the report, in its order of reasons, only when a particle
     // fails one of them.
     let suspect = |i: usize| {
-        let finite =
-            state.x[i].iter().all(|v| v.is_finite()) && state.u[i].iter().all(|v| v.is_finite()) && state.p[i].is_finite();
+        let finite = state.x[i].iter().all(|v| v.is_finite())
+            && state.u[i].iter().all(|v| v.is_finite())
+            && state.p[i].is_finite();
         let fluid = state.kind[i] == Kind::Fluid;
-        !finite
-            || (fluid && (!domain.contains(&state.x[i]) || state.u[i].norm() > speed_limit || state.n[i] > n_max))
+        !finite || (fluid && (!domain.contains(&state.x[i]) || state.u[i].norm() > speed_limit || state.n[i] > n_max))
     };
     if inside_wall.is_empty() && !(0..state.len()).into_par_iter().with_min_len(4096).any(suspect) {
         return Ok(());

@@ -93,11 +93,11 @@ impl SurfaceDetector {
         let (inv, radius) = (1.0 / self.radius, self.radius);
         let weight = self.weight.as_ref();
         pairs.for_each_pair(&mut self.acc, SurfaceSums::default(), SurfaceSums::add, |p, ai, aj| {
-            if p.r >= radius {
+            if p.r() >= radius {
                 return;
             }
             let (i, j) = (p.i as usize, p.j as usize);
-            let q = p.r * inv;
+            let q = p.r() * inv;
             let w = weight.w(q);
             ai.sum += w;
             aj.sum += w;

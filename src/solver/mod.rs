@@ -30,7 +30,6 @@ pub use stages::WallPlane;
 use crate::geometry::{Domain, Vec3};
 use crate::neighbours::CellList;
 use crate::operators::{self, lsmps};
-use rayon::prelude::*;
 use crate::pair_list::{par_for_each, PairList, MIN_PARTICLES_PER_TASK};
 use crate::parallel::Halo;
 use crate::particles::{Kind, Particles};
@@ -41,6 +40,7 @@ use crate::scene::{
 use anyhow::{bail, Result};
 use free_surface::{SurfaceCounts, SurfaceDetector};
 use nalgebra::Matrix3;
+use rayon::prelude::*;
 use std::time::Instant;
 use viscous::{ExplicitLimit, ImplicitViscous};
 

@@ -284,7 +284,7 @@ pub fn collisions(pairs: &[Pair], (id, kind): (&[u32], &[Kind]), u: &mut [Vec3],
     let mut close: Vec<&Pair> = pairs
         .par_iter()
         .with_min_len(4 * MIN_PARTICLES_PER_TASK)
-        .filter(|p| p.r < distance && p.r > 0.0)
+        .filter(|p| p.r() < distance && p.r() > 0.0)
         .collect();
     close.sort_unstable_by_key(|p| key(p));
     let mut count = 0;
@@ -294,7 +294,7 @@ pub fn collisions(pairs: &[Pair], (id, kind): (&[u32], &[Kind]), u: &mut [Vec3],
         if !fi && !fj {
             continue;
         }
-        let n = p.dx / p.r; // from i to j
+        let n = p.dx / p.r(); // from i to j
         let approach = (u[i] - u[j]).dot(&n);
         if approach <= 0.0 {
             continue;

@@ -147,7 +147,7 @@ impl<'s> ImplicitViscous<'s> {
         let mut diag = vec![1.0; local];
         for p in pairs {
             let (i, j) = (p.i as usize, p.j as usize);
-            let l = ops.lap_radial(p.r);
+            let l = ops.lap_radial(p.r());
             if l == 0.0 {
                 continue;
             }
