@@ -347,22 +347,7 @@ impl CellList {
             })
             .collect();
         let total: usize = counts.iter().sum();
-        // The list grows to what it holds and 1/32 more (a pair is 40 bytes,
-        // and the list is kept across steps), not to the next power of two.
-        out.clear();
-        if total > out.capacity() {
-            out.reserve_exact(total + total / 32);
-        }
-        let mut rest = &mut out.spare_capacity_mut()[..total];
-        let mut chunks = Vec::with_capacity(self.strips);
-        for (k, &n) in counts.iter().enumerate() {
-            if k > 0 {
-                starts.push(total - rest.len());
-            }
-            let (chunk, tail) = rest.split_at_mut(n);
-            chunks.push(chunk);
-            rest = tail;
-        }
+        let chunks = crate::pair_list::strip_chunks(out, &counts, starts);
         chunks
             .into_par_iter()
             .with_max_len(1)

@@ -164,9 +164,7 @@ impl PairList {
 
     /// The pairs of `from` that `keep` accepts, in the same strips and order,
     /// on every core: each strip counts what it keeps, then writes it at its
-    /// place. The list grows to what it holds (and 1/32 more for the steps
-    /// after), not to the next power of two: a pair is 40 bytes and lists
-    /// are kept across steps, so doubling would cost up to 20 bytes a pair.
+    /// place (`strip_chunks`).
     pub fn filter_from(&mut self, from: &PairList, keep: impl Fn(&Pair) -> bool + Sync) {
         let ranges: Vec<Range<usize>> = from.strip_ranges().collect();
         let counts: Vec<usize> = ranges
@@ -175,22 +173,8 @@ impl PairList {
             .map(|r| from.pairs[r.clone()].iter().filter(|p| keep(p)).count())
             .collect();
         let kept: usize = counts.iter().sum();
-        self.pairs.clear();
-        if kept > self.pairs.capacity() {
-            self.pairs.reserve_exact(kept + kept / 32);
-        }
         let mut starts = Vec::with_capacity(ranges.len());
-        let mut rest = &mut self.pairs.spare_capacity_mut()[..kept];
-        let mut chunks = Vec::with_capacity(ranges.len());
-        for (k, &n) in counts.iter().enumerate() {
-            if k > 0 {
-                starts.push(kept - rest.len());
-            }
-            let (chunk, tail) = rest.split_at_mut(n);
-            chunks.push(chunk);
-            rest = tail;
-        }
-        chunks
+        strip_chunks(&mut self.pairs, &counts, &mut starts)
             .into_par_iter()
             .zip(ranges.par_iter())
             .with_max_len(1)
@@ -327,17 +311,7 @@ impl PairList {
         (identity, combine): (T, impl Fn(&mut T, T) + Sync),
         f: impl Fn(&Pair, f64, &mut T, &mut T) + Sync,
     ) {
-        self.for_each_pair_with(
-            out,
-            identity,
-            combine,
-            |pairs, k| which.of_pairs(c, pairs, k),
-            |p, k, a, b| {
-                if k != 0.0 {
-                    f(p, k, a, b);
-                }
-            },
-        );
+        self.for_each_pair_with(out, identity, combine, batch_of(c, which), nonzero(f));
     }
 
     /// As `for_each_weighted_pair`, leaving the spills uncombined (see
@@ -349,16 +323,7 @@ impl PairList {
         spills: [&mut [T]; 2],
         f: impl Fn(&Pair, f64, &mut T, &mut T) + Sync,
     ) {
-        self.split_loop(
-            out,
-            spills,
-            |pairs, k| which.of_pairs(c, pairs, k),
-            |p, k, a, b| {
-                if k != 0.0 {
-                    f(p, k, a, b);
-                }
-            },
-        );
+        self.split_loop(out, spills, batch_of(c, which), nonzero(f));
     }
 
     /// As `for_each_pair`, leaving the spills uncombined (each must be as long
@@ -426,6 +391,48 @@ impl PairList {
             .enumerate()
             .for_each(|(k, w)| run(k, w[0]..w[1]));
     }
+}
+
+/// The `pre` of a weighted loop: `c`'s `which` at a batch of pairs.
+fn batch_of<C: PairCoefficients + ?Sized>(c: &C, which: Radial) -> impl Fn(&[Pair], &mut [f64]) + Sync + '_ {
+    move |pairs, k| which.of_pairs(c, pairs, k)
+}
+
+/// `f` of a weighted loop, called only where the coefficient is not zero.
+fn nonzero<T>(f: impl Fn(&Pair, f64, &mut T, &mut T) + Sync) -> impl Fn(&Pair, f64, &mut T, &mut T) + Sync {
+    move |p, k, a, b| {
+        if k != 0.0 {
+            f(p, k, a, b);
+        }
+    }
+}
+
+/// `list` emptied, with room for the `counts` pairs of its strips, and the
+/// room cut into one chunk a strip, to be written on every core (then
+/// `set_len` to the total); `starts` gets the first pair of each strip after
+/// the first. The list grows to what it holds and 1/32 more, not to the next
+/// power of two: a pair is 32 bytes and lists are kept across steps.
+pub(crate) fn strip_chunks<'a>(
+    list: &'a mut Vec<Pair>,
+    counts: &[usize],
+    starts: &mut Vec<usize>,
+) -> Vec<&'a mut [std::mem::MaybeUninit<Pair>]> {
+    let total: usize = counts.iter().sum();
+    list.clear();
+    if total > list.capacity() {
+        list.reserve_exact(total + total / 32);
+    }
+    let mut rest = &mut list.spare_capacity_mut()[..total];
+    let mut chunks = Vec::with_capacity(counts.len());
+    for (k, &n) in counts.iter().enumerate() {
+        if k > 0 {
+            starts.push(total - rest.len());
+        }
+        let (chunk, tail) = rest.split_at_mut(n);
+        chunks.push(chunk);
+        rest = tail;
+    }
+    chunks
 }
 
 /// `&mut [i32]` as atomics: parallel stores at computed, disjoint places.
