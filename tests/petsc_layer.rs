@@ -183,6 +183,44 @@ fn safe_layer() {
     assert!(ksp.solve(&b2, &mut x2).unwrap().reason.converged());
     assert!(ksp.solve(&b, &mut x).is_err(), "vectors of the old size accepted");
 
+    // A released operator is freed when the caller drops it, not when the
+    // next one is set (the PPE's arrays alive once, not twice); no solve
+    // without an operator; the hierarchy stays and, reused, solves the next.
+    let tridiagonal = |m: usize, scale: f64| {
+        let (mut ptr, mut cols, mut vals) = (vec![0i32], Vec::new(), Vec::new());
+        for i in 0..m as i32 {
+            for (j, v) in [(i - 1, -1.0), (i, 2.0), (i + 1, -1.0)] {
+                if (0..m as i32).contains(&j) {
+                    cols.push(j);
+                    vals.push(scale * v);
+                }
+            }
+            ptr.push(cols.len() as i32);
+        }
+        (ptr, cols, vals)
+    };
+    let bin = ArrayBin::default();
+    let (p1, c1, v1) = tridiagonal(n + 7, 1.0);
+    let first = Matrix::from_csr_values_recycled(&s, p1, c1, v1, &bin).unwrap();
+    ksp.set_reuse_preconditioner(false).unwrap();
+    ksp.set_operators(&first).unwrap();
+    assert!(ksp.solve(&b2, &mut x2).unwrap().reason.converged());
+    drop(first);
+    assert_eq!(bin.held(), None, "freed while the KSP holds it");
+    ksp.release_operators().unwrap();
+    assert!(bin.held().is_some(), "released, and not freed");
+    assert!(ksp.solve(&b2, &mut x2).is_err(), "a solve without an operator accepted");
+    let (p2, c2, v2) = tridiagonal(n + 7, 2.0);
+    let next = Matrix::from_csr_values_recycled(&s, p2, c2, v2, &bin).unwrap();
+    ksp.set_reuse_preconditioner(true).unwrap();
+    ksp.set_operators(&next).unwrap();
+    assert!(ksp.solve(&b2, &mut x2).unwrap().reason.converged());
+    let mut r2 = next.create_vector().unwrap();
+    next.mult(&x2, &mut r2).unwrap();
+    r2.axpy(-1.0, &b2).unwrap();
+    assert!(r2.norm2().unwrap() <= 1e-7 * b2.norm2().unwrap(), "the reused hierarchy's answer");
+    ksp.set_reuse_preconditioner(false).unwrap();
+
     // Null space: removing it from the constant vector leaves zero.
     let ns = NullSpace::constant(&s).unwrap();
     let mut ones = a.create_vector().unwrap();

@@ -112,6 +112,8 @@ pub struct Ksp<'s> {
     local_rows: usize,
     from_options_done: bool,
     guess_nonzero: bool,
+    /// An operator is set (not released since).
+    operators_set: bool,
     last: Option<SolveStats>,
 }
 
@@ -144,6 +146,7 @@ impl<'s> Ksp<'s> {
             size: None,
             local_rows: 0,
             from_options_done: false,
+            operators_set: false,
             guess_nonzero: false,
             last: None,
         })
@@ -208,11 +211,28 @@ impl<'s> Ksp<'s> {
         check("KSPSetOperators", unsafe {
             ffi::KSPSetOperators(self.raw, a.raw, a.raw)
         })?;
+        self.operators_set = true;
         if !self.from_options_done {
             // SAFETY: valid KSP; last so that command-line options win.
             check("KSPSetFromOptions", unsafe { ffi::KSPSetFromOptions(self.raw) })?;
             self.from_options_done = true;
         }
+        Ok(())
+    }
+
+    /// Drops the KSP's reference to its operator (`KSPSetOperators` with
+    /// none), so that a matrix the caller no longer holds is freed now rather
+    /// than when the next one is set. The preconditioner stays: BoomerAMG
+    /// keeps its own copy of the matrix it was built from, and a reused
+    /// hierarchy serves the next operator. The layout stays too: the next
+    /// operator of the same size goes into this KSP. Call `set_operators`
+    /// before the next solve.
+    pub fn release_operators(&mut self) -> Result<()> {
+        // SAFETY: valid KSP; null operators clear the PC's references (PCSetOperators).
+        check("KSPSetOperators", unsafe {
+            ffi::KSPSetOperators(self.raw, std::ptr::null_mut(), std::ptr::null_mut())
+        })?;
+        self.operators_set = false;
         Ok(())
     }
 
@@ -236,7 +256,7 @@ impl<'s> Ksp<'s> {
     /// Solves `A x = b`. A negative converged reason is an error (PETSc
     /// itself returns success there); the stats stay readable via [`Ksp::last_stats`].
     pub fn solve(&mut self, b: &Vector<'s>, x: &mut Vector<'s>) -> Result<SolveStats> {
-        if self.size != Some(b.global_len()) || b.global_len() != x.global_len() {
+        if !self.operators_set || self.size != Some(b.global_len()) || b.global_len() != x.global_len() {
             return Err(Error::invalid(
                 "Ksp::solve",
                 "vector sizes differ from the operator (call set_operators first)",

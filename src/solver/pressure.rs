@@ -573,6 +573,10 @@ impl<'s> PressureSolver<'s> {
             self.ksp.set_operators(&a)?;
             result = self.ksp.solve(&b, &mut x);
         }
+        // The matrix serves this solve only: released, it is freed with `a`
+        // below and its arrays wait in the bin for the next step's slots, so
+        // one matrix's arrays are alive at a time, not two (issue 10).
+        self.ksp.release_operators()?;
         let stats = match result {
             Ok(s) => s,
             Err(e) => {

@@ -206,6 +206,8 @@ impl<'s> ImplicitViscous<'s> {
                 }
             });
         }
+        // Not needed past these solves: freed with `a`, not kept until the next step's.
+        self.ksp.release_operators()?;
         Ok(total.expect("dim ≥ 1"))
     }
 
