@@ -42,13 +42,13 @@ fn main() {
             let ops = MpsOperators::new(Arc::new(Koshizuka), Dim::Two, re, re, 6.54, 6.54, 1.39 * l0 * l0);
             let phi: Vec<f64> = x.iter().map(|p| (p.x * 6.0).sin() * p.y).collect();
             let mut lap = vec![0.0; n];
-            let t_lap = best_of(reps, || laplacian(&pairs, &phi, &ops, &mut lap));
+            let t_lap = best_of(reps, || laplacian(pairs.all(), &phi, &ops, &mut lap));
             let mut grad = vec![Default::default(); n];
-            let t_grad = best_of(reps, || gradient(&pairs, &phi, &ops, &mut grad));
+            let t_grad = best_of(reps, || gradient(pairs.all(), &phi, &ops, &mut grad));
             // The weight chosen by name at run time: one virtual call per pair.
             let dyn_w: Arc<dyn Weight> = Arc::from(weight_by_name("koshizuka").unwrap());
             let ops_dyn = MpsOperators::new(dyn_w, Dim::Two, re, re, 6.54, 6.54, 1.39 * l0 * l0);
-            let t_lap_dyn = best_of(reps, || laplacian(&pairs, &phi, &ops_dyn, &mut lap));
+            let t_lap_dyn = best_of(reps, || laplacian(pairs.all(), &phi, &ops_dyn, &mut lap));
             let per = |t: f64| t * 1e9 / n as f64;
             println!(
                 "| {n} | {ratio} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",

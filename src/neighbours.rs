@@ -133,6 +133,15 @@ pub struct CellList {
     strips: usize,
     /// Scratch of `pair_list`: strip bounds.
     strip_starts: Vec<usize>,
+    /// Scratch of `pair_list_leading`: each sorted slot leads.
+    lead_of_slot: Vec<bool>,
+}
+
+/// What `emit_pairs` sorts its pairs by: with `lead` (per sorted slot),
+/// the pairs of two leading slots first in each strip, their end in `ends`.
+struct Emission<'a> {
+    lead: Option<&'a [bool]>,
+    ends: &'a mut Vec<usize>,
 }
 
 impl CellList {
@@ -191,6 +200,7 @@ impl CellList {
             order: Vec::new(),
             sorted: Vec::new(),
             cell_of: Vec::new(),
+            lead_of_slot: Vec::new(),
             strips: {
                 // As many strips as rows allow, each at least `m` rows high
                 // (see `pair_list`).
@@ -258,9 +268,14 @@ impl CellList {
         self.rebuild(x)?;
         out.clear();
         let mut starts = Vec::new();
+        let mut ends = Vec::new();
+        let emit = Emission {
+            lead: None,
+            ends: &mut ends,
+        };
         match self.dim {
-            Dim::Two => self.emit_pairs::<2>(out, &mut starts),
-            Dim::Three => self.emit_pairs::<3>(out, &mut starts),
+            Dim::Two => self.emit_pairs::<2>(out, &mut starts, emit),
+            Dim::Three => self.emit_pairs::<3>(out, &mut starts, emit),
         }
         Ok(())
     }
@@ -268,14 +283,52 @@ impl CellList {
     /// As `pairs`, into a [`PairList`] with the strips it was emitted in, whose
     /// loops then run in parallel (see `pair_list`).
     pub fn pair_list(&mut self, x: &[Vec3], out: &mut PairList) -> Result<(), NeighbourError> {
+        self.emit_list(x, out, None)
+    }
+
+    /// As `pair_list`, with the pairs of two particles that `lead` accepts
+    /// first in each strip, in their order, and the others after them, in
+    /// theirs: [`PairList::leading`] is then the first kind (the pressure's
+    /// pairs, without the dummy particles'), with no second list.
+    pub fn pair_list_leading(
+        &mut self,
+        x: &[Vec3],
+        out: &mut PairList,
+        lead: impl Fn(usize) -> bool + Sync,
+    ) -> Result<(), NeighbourError> {
+        self.emit_list(x, out, Some(&lead))
+    }
+
+    fn emit_list(
+        &mut self,
+        x: &[Vec3],
+        out: &mut PairList,
+        lead: Option<&(dyn Fn(usize) -> bool + Sync)>,
+    ) -> Result<(), NeighbourError> {
+        use rayon::prelude::*;
         self.rebuild(x)?;
         out.clear();
         self.strip_starts.clear();
         let mut starts = std::mem::take(&mut self.strip_starts);
+        let mut leading = std::mem::take(&mut self.lead_of_slot);
+        let mut ends = Vec::new();
+        let lead_slots = lead.map(|lead| {
+            self.order
+                .par_iter()
+                .with_min_len(crate::pair_list::MIN_PARTICLES_PER_TASK)
+                .map(|&o| lead(o as usize))
+                .collect_into_vec(&mut leading);
+            &leading[..]
+        });
+        let emit = Emission {
+            lead: lead_slots,
+            ends: &mut ends,
+        };
         match self.dim {
-            Dim::Two => self.emit_pairs::<2>(&mut out.pairs, &mut starts),
-            Dim::Three => self.emit_pairs::<3>(&mut out.pairs, &mut starts),
+            Dim::Two => self.emit_pairs::<2>(&mut out.pairs, &mut starts, emit),
+            Dim::Three => self.emit_pairs::<3>(&mut out.pairs, &mut starts, emit),
         }
+        self.lead_of_slot = leading;
         // Each particle's strip, from the cell it was binned in.
         let mut strip_of = out.take_strip_of();
         strip_of.clear();
@@ -292,6 +345,9 @@ impl CellList {
             );
         }
         out.set_strips(&starts, strip_of);
+        if lead.is_some() {
+            out.set_leads(&ends);
+        }
         self.strip_starts = starts;
         Ok(())
     }
@@ -325,47 +381,89 @@ impl CellList {
     }
 
     /// Emits the pairs into `out`, and into `starts` the first pair of each
-    /// strip after the first, rows in order. With strips, on every core: a
-    /// first pass counts each strip's pairs (distances only), a second
-    /// writes each strip's pairs at its place in `out`, so the list is the
-    /// serial one, bit for bit, with no copy of it (one buffer per strip,
-    /// joined after, measured no faster on two cores: the join copied every pair).
-    fn emit_pairs<const D: usize>(&self, out: &mut Vec<Pair>, starts: &mut Vec<usize>) {
+    /// strip after the first, rows in order; with `emit.lead`, each strip's
+    /// pairs of two leading slots first and the end of them into
+    /// `emit.ends`. With strips, on every core: a first pass counts each
+    /// strip's pairs (distances only), a second writes each strip's pairs at
+    /// its place in `out`, so the list is the serial one, bit for bit, with
+    /// no copy of it (one buffer per strip, joined after, measured no faster
+    /// on two cores: the join copied every pair).
+    fn emit_pairs<const D: usize>(&self, out: &mut Vec<Pair>, starts: &mut Vec<usize>, emit: Emission<'_>) {
         use rayon::prelude::*;
         let rows = self.nc[D - 1];
+        let Emission { lead, ends } = emit;
+        // The candidates of slot `a` whose pairs lead.
+        let leads = |a: usize, kept: &[Candidate<D>]| match lead {
+            Some(l) if l[a] => kept.iter().filter(|c| l[c.slot as usize]).count(),
+            _ => 0,
+        };
         if self.strips < 2 {
-            self.visit_rows::<D>(0..rows, |a, kept| self.push_pairs(a, kept, out));
+            match lead {
+                None => self.visit_rows::<D>(0..rows, |a, kept| self.push_pairs(a, kept, out)),
+                Some(l) => {
+                    let mut others = Vec::new();
+                    self.visit_rows::<D>(0..rows, |a, kept| {
+                        for c in kept {
+                            let target = if l[a] && l[c.slot as usize] {
+                                &mut *out
+                            } else {
+                                &mut others
+                            };
+                            target.push(self.pair(a, c));
+                        }
+                    });
+                    ends.push(out.len());
+                    out.extend_from_slice(&others);
+                }
+            }
             return;
         }
-        let counts: Vec<usize> = (0..self.strips)
+        let counts: Vec<(usize, usize)> = (0..self.strips)
             .into_par_iter()
             .with_max_len(1)
             .map(|k| {
-                let mut n = 0;
-                self.visit_rows::<D>(self.strip_rows(k), |_, kept| n += kept.len());
-                n
+                let (mut n, mut first) = (0, 0);
+                self.visit_rows::<D>(self.strip_rows(k), |a, kept| {
+                    n += kept.len();
+                    first += leads(a, kept);
+                });
+                (n, first)
             })
             .collect();
-        let total: usize = counts.iter().sum();
-        let chunks = crate::pair_list::strip_chunks(out, &counts, starts);
+        let total: usize = counts.iter().map(|c| c.0).sum();
+        let sizes: Vec<usize> = counts.iter().map(|c| c.0).collect();
+        let chunks = crate::pair_list::strip_chunks(out, &sizes, starts);
         chunks
             .into_par_iter()
             .with_max_len(1)
             .enumerate()
             .for_each(|(k, chunk)| {
-                let mut w = 0;
-                self.visit_rows::<D>(self.strip_rows(k), |a, kept| {
-                    for (slot, c) in chunk[w..w + kept.len()].iter_mut().zip(kept) {
-                        slot.write(self.pair(a, c));
+                let first = counts[k].1;
+                let (mut w, mut v) = (0, first);
+                self.visit_rows::<D>(self.strip_rows(k), |a, kept| match lead {
+                    None => {
+                        for (slot, c) in chunk[w..w + kept.len()].iter_mut().zip(kept) {
+                            slot.write(self.pair(a, c));
+                        }
+                        w += kept.len();
                     }
-                    w += kept.len();
+                    Some(l) => {
+                        for c in kept {
+                            let at = if l[a] && l[c.slot as usize] { &mut w } else { &mut v };
+                            chunk[*at].write(self.pair(a, c));
+                            *at += 1;
+                        }
+                    }
                 });
-                assert_eq!(
-                    w,
-                    chunk.len(),
+                let written = if lead.is_some() { w + v - first } else { w };
+                assert!(
+                    written == chunk.len() && (lead.is_none() || w == first),
                     "strip {k}: the second pass met other pairs than the first"
                 );
             });
+        if lead.is_some() {
+            ends.extend((0..self.strips).map(|k| (if k == 0 { 0 } else { starts[k - 1] }) + counts[k].1));
+        }
         // SAFETY: every one of the `total` slots was written just above (each
         // strip's chunk exactly, asserted), and Pair is Copy.
         unsafe { out.set_len(total) };

@@ -34,6 +34,9 @@ pub struct PairList {
     pub pairs: Vec<Pair>,
     /// Strip `k` holds `pairs[strips[k]..strips[k + 1]]`.
     strips: Vec<usize>,
+    /// Strip `k`'s leading part is `pairs[strips[k]..leads[k]]` (empty: the
+    /// whole strip): the pairs of [`PairList::leading`], in the same list.
+    leads: Vec<usize>,
     /// The strip of each particle (empty: one strip).
     strip_of: Vec<u32>,
     /// Room for the spills of `for_each_pair`, reused across calls.
@@ -133,6 +136,7 @@ impl PairList {
     pub fn clear(&mut self) {
         self.pairs.clear();
         self.strips.clear();
+        self.leads.clear();
         self.strip_of.clear();
     }
 
@@ -146,6 +150,7 @@ impl PairList {
         self.strips.extend_from_slice(starts);
         self.strips.push(self.pairs.len());
         self.strip_of = strip_of;
+        self.leads.clear();
         if self.strips.len() < 3 || self.strip_of.is_empty() {
             self.strips = vec![0, self.pairs.len()];
             self.strip_of.clear();
@@ -162,70 +167,141 @@ impl PairList {
         self.strips.len().saturating_sub(1).max(1)
     }
 
-    /// The pairs of `from` that `keep` accepts, in the same strips and order,
-    /// on every core: each strip counts what it keeps, then writes it at its
-    /// place (`strip_chunks`).
-    pub fn filter_from(&mut self, from: &PairList, keep: impl Fn(&Pair) -> bool + Sync) {
-        let ranges: Vec<Range<usize>> = from.strip_ranges().collect();
-        let counts: Vec<usize> = ranges
-            .par_iter()
-            .with_max_len(1)
-            .map(|r| from.pairs[r.clone()].iter().filter(|p| keep(p)).count())
-            .collect();
-        let kept: usize = counts.iter().sum();
-        let mut starts = Vec::with_capacity(ranges.len());
-        strip_chunks(&mut self.pairs, &counts, &mut starts)
-            .into_par_iter()
-            .zip(ranges.par_iter())
-            .with_max_len(1)
-            .for_each(|(chunk, r)| {
-                let mut w = 0;
-                for p in from.pairs[r.clone()].iter().filter(|p| keep(p)) {
-                    chunk[w].write(*p);
-                    w += 1;
-                }
-                assert_eq!(w, chunk.len(), "`keep` answered differently on a second call");
-            });
-        // SAFETY: each strip's chunk was written in full (asserted), and the
-        // chunks tile the first `kept` slots; Pair is Copy.
-        unsafe { self.pairs.set_len(kept) };
-        let mut strip_of = std::mem::take(&mut self.strip_of);
-        strip_of.clone_from(&from.strip_of);
-        self.set_strips(&starts, strip_of);
+    /// Marks the first `ends[k] − start` pairs of each strip `k` as its
+    /// leading part (`ends`: one a strip, in order). Called by the cell list,
+    /// which puts them there.
+    pub(crate) fn set_leads(&mut self, ends: &[usize]) {
+        assert_eq!(ends.len(), self.strip_count(), "one leading end a strip");
+        for (k, &e) in ends.iter().enumerate() {
+            assert!(
+                (self.strips[k]..=self.strips[k + 1]).contains(&e),
+                "strip {k}: leading end {e} outside {}..{}",
+                self.strips[k],
+                self.strips[k + 1]
+            );
+        }
+        self.leads.clear();
+        self.leads.extend_from_slice(ends);
     }
 
-    /// Keeps the pairs that `keep` accepts, in their strips and order, in place.
-    pub fn retain(&mut self, keep: impl Fn(&Pair) -> bool) {
-        let ranges: Vec<Range<usize>> = self.strip_ranges().collect();
-        let mut starts = Vec::with_capacity(ranges.len());
-        let mut w = 0;
-        for (k, r) in ranges.into_iter().enumerate() {
-            if k > 0 {
-                starts.push(w);
-            }
-            for x in r {
-                if keep(&self.pairs[x]) {
-                    self.pairs[w] = self.pairs[x];
-                    w += 1;
-                }
-            }
+    /// Moves the pairs that `drop` accepts out of the leading part of their
+    /// strip, to just after it, in place and on every core: the leading part
+    /// keeps the others in their order, and the whole list holds the same
+    /// pairs (in another order within a strip).
+    pub fn demote(&mut self, drop: impl Fn(&Pair) -> bool + Sync) {
+        if self.leads.is_empty() {
+            self.leads = self.strips[1..].to_vec();
         }
-        self.pairs.truncate(w);
-        let strip_of = std::mem::take(&mut self.strip_of);
-        self.set_strips(&starts, strip_of);
+        let mut rest: &mut [Pair] = &mut self.pairs;
+        let mut leads = Vec::with_capacity(self.leads.len());
+        for (k, &end) in self.leads.iter().enumerate() {
+            let (strip, tail) = rest.split_at_mut(self.strips[k + 1] - self.strips[k]);
+            leads.push(&mut strip[..end - self.strips[k]]);
+            rest = tail;
+        }
+        let kept: Vec<usize> = leads
+            .into_par_iter()
+            .with_max_len(1)
+            .map(|lead| {
+                let mut dropped = Vec::new();
+                let mut w = 0;
+                for x in 0..lead.len() {
+                    let p = lead[x];
+                    if drop(&p) {
+                        dropped.push(p);
+                    } else {
+                        lead[w] = p;
+                        w += 1;
+                    }
+                }
+                lead[w..].copy_from_slice(&dropped);
+                w
+            })
+            .collect();
+        for (k, kept) in kept.into_iter().enumerate() {
+            self.leads[k] = self.strips[k] + kept;
+        }
+    }
+
+    /// Every pair, for the loops.
+    pub fn all(&self) -> PairView<'_> {
+        PairView {
+            list: self,
+            leading: false,
+        }
+    }
+
+    /// The leading part of every strip (all pairs if none was set): the
+    /// pressure's pairs, without the dummy particles', in the same list.
+    pub fn leading(&self) -> PairView<'_> {
+        PairView {
+            list: self,
+            leading: !self.leads.is_empty(),
+        }
+    }
+
+    #[cfg(test)]
+    fn strip_ranges(&self) -> impl Iterator<Item = Range<usize>> + '_ {
+        self.strips.windows(2).map(|w| w[0]..w[1])
+    }
+
+    #[cfg(test)]
+    fn target(&self, k: usize, i: usize) -> Target {
+        self.all().target(k, i)
+    }
+}
+
+/// Pairs of a [`PairList`] to loop over: all of them, or the leading part
+/// of each strip. Every loop runs on every core with the bits of one thread
+/// (module comment).
+#[derive(Clone, Copy, Debug)]
+pub struct PairView<'a> {
+    list: &'a PairList,
+    leading: bool,
+}
+
+impl<'a> PairView<'a> {
+    /// Strips (1 when the loops run serially).
+    pub fn strip_count(&self) -> usize {
+        self.list.strip_count()
+    }
+
+    /// The pairs, strip after strip.
+    pub fn iter(&self) -> PairIter<'a> {
+        PairIter {
+            view: *self,
+            strip: 0,
+            inner: [].iter(),
+        }
+    }
+
+    /// How many pairs.
+    pub fn len(&self) -> usize {
+        (0..self.list.strips.len().saturating_sub(1))
+            .map(|k| Self::range(self.list, self.leading, k).len())
+            .sum()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    fn range(list: &PairList, leading: bool, k: usize) -> Range<usize> {
+        let end = if leading { list.leads[k] } else { list.strips[k + 1] };
+        list.strips[k]..end
     }
 
     fn strip_ranges(&self) -> impl Iterator<Item = Range<usize>> + '_ {
-        self.strips.windows(2).map(|w| w[0]..w[1])
+        (0..self.list.strips.len().saturating_sub(1)).map(|k| Self::range(self.list, self.leading, k))
     }
 
     /// Where a pair of strip `k` writes particle `i`.
     #[inline]
     fn target(&self, k: usize, i: usize) -> Target {
-        if self.strip_of.is_empty() {
+        if self.list.strip_of.is_empty() {
             return Target::Own;
         }
-        let s = self.strip_of[i] as usize;
+        let s = self.list.strip_of[i] as usize;
         if s == k {
             Target::Own
         } else if s == k + 1 {
@@ -235,7 +311,7 @@ impl PairList {
             // boundary, into the last strip. Anything else breaks the one-writer
             // rule, so it stops here rather than race.
             assert!(
-                k == 0 && s + 1 == self.strip_count(),
+                k == 0 && s + 1 == self.list.strip_count(),
                 "pair of strip {k} reaches particle {i} of strip {s}"
             );
             Target::Wrap
@@ -267,7 +343,7 @@ impl PairList {
         pre: impl Fn(&[Pair], &mut [f64]) + Sync,
         f: impl Fn(&Pair, f64, &mut T, &mut T) + Sync,
     ) {
-        if self.strip_of.is_empty() {
+        if self.list.strip_of.is_empty() {
             self.split_loop(out, [&mut [], &mut []], pre, f);
             return;
         }
@@ -275,7 +351,7 @@ impl PairList {
         // The spills in the list's scratch (no allocation once it has grown),
         // or in a fresh buffer if a loop runs inside another.
         let mut fresh = Vec::new();
-        let mut guard = self.scratch.0.try_lock().ok();
+        let mut guard = self.list.scratch.0.try_lock().ok();
         let words = (2 * n * std::mem::size_of::<T>()).div_ceil(8);
         let buffer: &mut Vec<u64> = guard.as_deref_mut().unwrap_or(&mut fresh);
         if buffer.len() < words {
@@ -350,7 +426,8 @@ impl PairList {
         let len = out.len();
         let [next, wrap] = spills;
         assert!(
-            self.strip_of.is_empty() || (next.len() == len && wrap.len() == len && self.strip_of.len() >= len),
+            self.list.strip_of.is_empty()
+                || (next.len() == len && wrap.len() == len && self.list.strip_of.len() >= len),
             "spills of {} and {} for {len} particles",
             next.len(),
             wrap.len()
@@ -363,7 +440,7 @@ impl PairList {
         let run = |k: usize, range: Range<usize>| {
             let views = &views;
             let mut values = [0.0; BATCH];
-            for batch in self.pairs[range].chunks(BATCH) {
+            for batch in self.list.pairs[range].chunks(BATCH) {
                 let values = &mut values[..batch.len()];
                 pre(batch, values);
                 for (p, &v) in batch.iter().zip(values.iter()) {
@@ -378,18 +455,55 @@ impl PairList {
                 }
             }
         };
-        if self.strip_of.is_empty() {
-            run(0, 0..self.pairs.len());
+        if self.list.strip_of.is_empty() {
+            for (k, range) in self.strip_ranges().enumerate() {
+                run(k, range);
+            }
             return;
         }
         // One task a strip: strips differ in work (a tank's rows above the
         // water hold no pairs), and rayon's halving alone left one thread
         // with twice the other's pairs in the tank.
-        self.strips
-            .par_windows(2)
+        let ranges: Vec<Range<usize>> = self.strip_ranges().collect();
+        ranges
+            .into_par_iter()
             .with_max_len(1)
             .enumerate()
-            .for_each(|(k, w)| run(k, w[0]..w[1]));
+            .for_each(|(k, range)| run(k, range));
+    }
+}
+
+/// The pairs of a [`PairView`], strip after strip.
+pub struct PairIter<'a> {
+    view: PairView<'a>,
+    strip: usize,
+    inner: std::slice::Iter<'a, Pair>,
+}
+
+impl<'a> Iterator for PairIter<'a> {
+    type Item = &'a Pair;
+
+    fn next(&mut self) -> Option<&'a Pair> {
+        loop {
+            if let Some(p) = self.inner.next() {
+                return Some(p);
+            }
+            let list = self.view.list;
+            if self.strip + 1 >= list.strips.len() {
+                return None;
+            }
+            self.inner = list.pairs[PairView::range(list, self.view.leading, self.strip)].iter();
+            self.strip += 1;
+        }
+    }
+}
+
+impl<'a> IntoIterator for PairView<'a> {
+    type Item = &'a Pair;
+    type IntoIter = PairIter<'a>;
+
+    fn into_iter(self) -> PairIter<'a> {
+        self.iter()
     }
 }
 
@@ -520,6 +634,48 @@ mod tests {
         }
     }
 
+    /// The leading part of each strip is the pairs of two leading particles,
+    /// in the order `pair_list` gives them; the whole list holds the same
+    /// pairs as `pair_list`'s, strip by strip; `demote` moves pairs out of
+    /// the leading part and nothing else.
+    #[test]
+    fn the_leading_part_is_the_pairs_of_leading_particles_in_list_order() {
+        for (dim, periodic, n, r) in [
+            (Dim::Two, [true, true, false], 20_000, 0.031),
+            (Dim::Two, [false, false, false], 3_000, 0.2),
+            (Dim::Two, [false, false, false], 500, 0.7), // one strip: the serial path
+            (Dim::Three, [false, false, false], 20_000, 0.08),
+        ] {
+            let (domain, x) = random_set(dim, periodic, n, 5);
+            let lead = |i: usize| i % 7 != 3 && x[i].x > 0.1;
+            let mut cells = CellList::new(&domain, r).unwrap();
+            let (mut plain, mut split) = (PairList::default(), PairList::default());
+            cells.pair_list(&x, &mut plain).unwrap();
+            cells.pair_list_leading(&x, &mut split, lead).unwrap();
+            let both = |p: &Pair| lead(p.i as usize) && lead(p.j as usize);
+            let want: Vec<Pair> = plain.pairs.iter().copied().filter(both).collect();
+            let got: Vec<Pair> = split.leading().iter().copied().collect();
+            assert_eq!(got, want, "{dim:?}: the leading pairs");
+            assert_eq!(split.strip_count(), plain.strip_count());
+            let key = |p: &Pair| (p.i, p.j);
+            for (a, b) in plain.strip_ranges().zip(split.strip_ranges()) {
+                let mut a: Vec<_> = plain.pairs[a].iter().map(key).collect();
+                let mut b: Vec<_> = split.pairs[b].iter().map(key).collect();
+                a.sort_unstable();
+                b.sort_unstable();
+                assert_eq!(a, b, "{dim:?}: a strip's pairs");
+            }
+            let total = split.pairs.len();
+            let drop = |p: &Pair| p.i % 5 == 0;
+            split.demote(drop);
+            let want: Vec<Pair> = want.into_iter().filter(|p| !drop(p)).collect();
+            let got: Vec<Pair> = split.leading().iter().copied().collect();
+            assert_eq!(got, want, "{dim:?}: the leading pairs after demote");
+            assert_eq!(split.pairs.len(), total);
+            assert_eq!(split.all().len(), total);
+        }
+    }
+
     #[test]
     fn a_scatter_has_the_same_bits_on_one_two_and_three_threads() {
         let (domain, x) = random_set(Dim::Two, [true, true, false], 30_000, 9);
@@ -534,7 +690,7 @@ mod tests {
                 let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
                 let mut out = vec![0.0; x.len()];
                 pool.install(|| {
-                    list.for_each_pair(
+                    list.all().for_each_pair(
                         &mut out,
                         0.0,
                         |o, s| *o += s,

@@ -46,7 +46,8 @@ fn operator_gap(dim: Dim, x: &[Vec3], pairs: &[Pair], a: &dyn PairCoefficients, 
             .flat_map(|g| g.iter().copied().collect::<Vec<_>>())
             .collect::<Vec<_>>()
     };
-    let pairs = &mpsph::pair_list::PairList::new(pairs.to_vec());
+    let list = mpsph::pair_list::PairList::new(pairs.to_vec());
+    let pairs = list.all();
     let (mut ga, mut gb) = (vec![Vec3::zeros(); x.len()], vec![Vec3::zeros(); x.len()]);
     gradient(pairs, &phi, a, &mut ga);
     gradient(pairs, &phi, b, &mut gb);

@@ -45,9 +45,9 @@ pub fn operator_errors<C: PairCoefficients + ?Sized>(dim: Dim, x: &[Vec3], pairs
     let mut dv = vec![0.0; x.len()];
     let mut l = vec![0.0; x.len()];
     let pairs = crate::pair_list::PairList::new(pairs.to_vec());
-    gradient(&pairs, &phi, c, &mut g);
-    divergence(&pairs, &u, c, &mut dv);
-    laplacian(&pairs, &phi, c, &mut l);
+    gradient(pairs.all(), &phi, c, &mut g);
+    divergence(pairs.all(), &u, c, &mut dv);
+    laplacian(pairs.all(), &phi, c, &mut l);
     let mut s = [0.0; 5];
     for (a, &(_, ge, le)) in exact.iter().enumerate() {
         s[0] += (g[a] - ge).norm_squared();

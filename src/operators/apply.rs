@@ -6,14 +6,14 @@
 use super::pair_coefficients::{Factors, PairCoefficients};
 use crate::geometry::Vec3;
 use crate::neighbours::Pair;
-use crate::pair_list::{adding, par_for_each, PairList, Radial};
+use crate::pair_list::{adding, par_for_each, PairView, Radial};
 
 /// Adds `k(r_ij) s_j t_ij` to `out[i]` and `k(r_ij) s_i t_ji` to `out[j]` for every
 /// pair, where `k` is `g` or `l` and the pair term is symmetric (`t_ji = t_ij`, as
 /// `(φ_j − φ_i)(x_j − x_i)`) or antisymmetric (`t_ji = −t_ij`, as `φ_j − φ_i`).
 #[inline]
 fn scatter<C, T, const SYMMETRIC: bool>(
-    list: &PairList,
+    list: PairView<'_>,
     c: &C,
     which: Radial,
     term: impl Fn(&Pair) -> T + Sync,
@@ -36,26 +36,26 @@ fn scatter<C, T, const SYMMETRIC: bool>(
 }
 
 /// `⟨∇φ⟩_i = Σ_j G_ij (φ_j − φ_i)(x_j − x_i)` (Koshizuka & Oka 1996; docs/MATH.md).
-pub fn gradient<C: PairCoefficients + ?Sized>(list: &PairList, phi: &[f64], c: &C, out: &mut [Vec3]) {
+pub fn gradient<C: PairCoefficients + ?Sized>(list: PairView<'_>, phi: &[f64], c: &C, out: &mut [Vec3]) {
     let term = |p: &Pair| p.dx * (phi[p.j as usize] - phi[p.i as usize]);
     scatter::<C, Vec3, true>(list, c, Radial::Grad, term, out);
 }
 
 /// `⟨∇·u⟩_i = Σ_j G_ij (u_j − u_i)·(x_j − x_i)`.
-pub fn divergence<C: PairCoefficients + ?Sized>(list: &PairList, u: &[Vec3], c: &C, out: &mut [f64]) {
+pub fn divergence<C: PairCoefficients + ?Sized>(list: PairView<'_>, u: &[Vec3], c: &C, out: &mut [f64]) {
     let term = |p: &Pair| (u[p.j as usize] - u[p.i as usize]).dot(&p.dx);
     scatter::<C, f64, true>(list, c, Radial::Grad, term, out);
 }
 
 /// `⟨∇²φ⟩_i = Σ_j L_ij (φ_j − φ_i)` (MPS: Koshizuka & Oka 1996; ISPH: Brookshaw 1985).
-pub fn laplacian<C: PairCoefficients + ?Sized>(list: &PairList, phi: &[f64], c: &C, out: &mut [f64]) {
+pub fn laplacian<C: PairCoefficients + ?Sized>(list: PairView<'_>, phi: &[f64], c: &C, out: &mut [f64]) {
     let term = |p: &Pair| phi[p.j as usize] - phi[p.i as usize];
     scatter::<C, f64, false>(list, c, Radial::Lap, term, out);
 }
 
 /// The Laplacian of every velocity component in one pass: component `k`
 /// has the bits of [`laplacian`] of `u[·][k]`.
-pub fn vector_laplacian<C: PairCoefficients + ?Sized>(list: &PairList, u: &[Vec3], c: &C, out: &mut [Vec3]) {
+pub fn vector_laplacian<C: PairCoefficients + ?Sized>(list: PairView<'_>, u: &[Vec3], c: &C, out: &mut [Vec3]) {
     let term = |p: &Pair| u[p.j as usize] - u[p.i as usize];
     scatter::<C, Vec3, false>(list, c, Radial::Lap, term, out);
 }
@@ -64,7 +64,7 @@ pub fn vector_laplacian<C: PairCoefficients + ?Sized>(list: &PairList, u: &[Vec3
 /// δr_i · ⟨∇u_k⟩_i` with the plain gradient, component `k` of the velocity
 /// gradient summed as [`gradient`] of `u[·][k]` sums it. `grad` is scratch.
 pub fn directional_derivative<C: PairCoefficients + ?Sized>(
-    list: &PairList,
+    list: PairView<'_>,
     u: &[Vec3],
     dr: &[Vec3],
     dim: usize,
@@ -99,7 +99,7 @@ pub fn directional_derivative<C: PairCoefficients + ?Sized>(
 /// first-order error. It is the plain gradient plus `(φ_i − φ̂_i) Σ_j G_ij (x_j − x_i)`
 /// ([`add_pmin_term`]). `phi_min` is scratch of the particle count.
 pub fn gradient_pmin<C: PairCoefficients + ?Sized>(
-    list: &PairList,
+    list: PairView<'_>,
     phi: &[f64],
     c: &C,
     phi_min: &mut [f64],
@@ -111,7 +111,7 @@ pub fn gradient_pmin<C: PairCoefficients + ?Sized>(
 }
 
 /// `φ̂_i`: the minimum of `φ` over `i` and its neighbours within `radius`.
-pub fn local_minimum(list: &PairList, phi: &[f64], radius: f64, phi_min: &mut [f64]) {
+pub fn local_minimum(list: PairView<'_>, phi: &[f64], radius: f64, phi_min: &mut [f64]) {
     phi_min.copy_from_slice(phi);
     list.for_each_pair(
         phi_min,
@@ -129,7 +129,7 @@ pub fn local_minimum(list: &PairList, phi: &[f64], radius: f64, phi_min: &mut [f
 /// Adds `(φ_i − φ̂_i) Σ_j G_ij (x_j − x_i)` to `out`: Koshizuka's repulsive
 /// part of the `P_min` gradient, `φ̂` from [`local_minimum`].
 pub fn add_pmin_term<C: PairCoefficients + ?Sized>(
-    list: &PairList,
+    list: PairView<'_>,
     phi: &[f64],
     c: &C,
     phi_min: &[f64],
@@ -148,7 +148,7 @@ pub fn add_pmin_term<C: PairCoefficients + ?Sized>(
 /// pair forces are equal and opposite (momentum conserved), and it is never
 /// negative: every pair repels.
 pub fn cmps_gradient<C: PairCoefficients + ?Sized>(
-    list: &PairList,
+    list: PairView<'_>,
     phi: &[f64],
     c: &C,
     phi_min: &[f64],
@@ -167,7 +167,7 @@ pub fn cmps_gradient<C: PairCoefficients + ?Sized>(
 /// whose `g(r) = −W̃'(q)/(h^(d+1) r)` makes `∇_i W_ij = g(r)(x_j − x_i)`.
 /// It is exact for no field but conserves momentum pairwise.
 pub fn symmetric_gradient<C: PairCoefficients + ?Sized>(
-    list: &PairList,
+    list: PairView<'_>,
     phi: &[f64],
     mass: &[f64],
     rho: &[f64],
@@ -190,6 +190,7 @@ mod tests {
     use crate::kernels::Koshizuka;
     use crate::neighbours::CellList;
     use crate::operators::{laplacian_entries, MpsOperators, Normalisation};
+    use crate::pair_list::PairList;
     use std::sync::Arc;
 
     /// A 2D square lattice of spacing `l0` in a non-periodic box, lattice MPS constants
@@ -216,15 +217,15 @@ mod tests {
         let a = Vec3::new(0.7, -1.3, 0.0);
         let phi: Vec<f64> = x.iter().map(|p| a.dot(p) + 2.0).collect();
         let mut g = vec![Vec3::zeros(); x.len()];
-        gradient(&pairs, &phi, &ops, &mut g);
+        gradient(pairs.all(), &phi, &ops, &mut g);
         assert!((g[c] - a).norm() < 1e-12 * a.norm(), "{:?}", g[c]);
         let u: Vec<Vec3> = x.iter().map(|p| Vec3::new(3.0 * p.x, -0.5 * p.y + p.x, 0.0)).collect();
         let mut dv = vec![0.0; x.len()];
-        divergence(&pairs, &u, &ops, &mut dv);
+        divergence(pairs.all(), &u, &ops, &mut dv);
         assert!((dv[c] - 2.5).abs() < 1e-12 * 2.5);
         let psi: Vec<f64> = x.iter().map(|p| p.norm_squared() + p.x).collect();
         let mut l = vec![0.0; x.len()];
-        laplacian(&pairs, &psi, &ops, &mut l);
+        laplacian(pairs.all(), &psi, &ops, &mut l);
         assert!((l[c] - 4.0).abs() < 1e-12 * 4.0, "{}", l[c]);
     }
 
@@ -233,7 +234,7 @@ mod tests {
         let (x, pairs, ops, _) = lattice(9, 2.1);
         let phi: Vec<f64> = x.iter().map(|p| (p.x * 3.0).sin() + p.y * p.y).collect();
         let mut want = vec![0.0; x.len()];
-        laplacian(&pairs, &phi, &ops, &mut want);
+        laplacian(pairs.all(), &phi, &ops, &mut want);
         // Row i of the matrix: L_ij off the diagonal, −Σ_j L_ij on it.
         let mut got = vec![0.0; x.len()];
         for (p, lij, lji) in laplacian_entries(&pairs.pairs, &ops) {
@@ -251,10 +252,10 @@ mod tests {
         let phi: Vec<f64> = x.iter().map(|p| (p.x * 2.0).cos() * 5.0 + p.y).collect();
         let mut scratch = vec![0.0; x.len()];
         let mut g = vec![Vec3::zeros(); x.len()];
-        gradient_pmin(&pairs, &phi, &ops, &mut scratch, &mut g);
+        gradient_pmin(pairs.all(), &phi, &ops, &mut scratch, &mut g);
         let shifted: Vec<f64> = phi.iter().map(|v| v + 100.0).collect();
         let mut h = vec![Vec3::zeros(); x.len()];
-        gradient_pmin(&pairs, &shifted, &ops, &mut scratch, &mut h);
+        gradient_pmin(pairs.all(), &shifted, &ops, &mut scratch, &mut h);
         assert!(g
             .iter()
             .zip(&h)
@@ -263,7 +264,7 @@ mod tests {
         // (φ_i − φ̂_i)(d/n0) Σ_j w x_j/r², and that sum vanishes by symmetry.
         let a = Vec3::new(1.0, 0.5, 0.0);
         let lin: Vec<f64> = x.iter().map(|p| a.dot(p)).collect();
-        gradient_pmin(&pairs, &lin, &ops, &mut scratch, &mut g);
+        gradient_pmin(pairs.all(), &lin, &ops, &mut scratch, &mut g);
         assert!((g[c] - a).norm() < 1e-12, "{:?}", g[c]);
         // φ_j − φ̂_i ≥ 0 on every pair: each term pushes i away from j.
         for p in &pairs.pairs {
@@ -281,7 +282,7 @@ mod tests {
                 .with_higher_order_laplacian(0.1);
         let psi: Vec<f64> = x.iter().map(|p| p.norm_squared() + 3.0 * p.x - p.y).collect();
         let mut l = vec![0.0; x.len()];
-        laplacian(&pairs, &psi, &ops, &mut l);
+        laplacian(pairs.all(), &psi, &ops, &mut l);
         assert!((l[c] - 4.0).abs() < 1e-12 * 4.0, "{}", l[c]);
         // Its pair weight is 3 r_e/r³ up to the constant: the ratio at two radii is (r2/r1)³.
         let (a, b) = (ops.lap_radial(0.1), ops.lap_radial(0.2));
@@ -293,9 +294,9 @@ mod tests {
         let (x, pairs, ops, _) = lattice(9, 2.1);
         let phi: Vec<f64> = x.iter().map(|p| (p.x * 2.0).cos() * 5.0 + p.y).collect();
         let mut pmin = vec![0.0; x.len()];
-        local_minimum(&pairs, &phi, ops.grad_radius(), &mut pmin);
+        local_minimum(pairs.all(), &phi, ops.grad_radius(), &mut pmin);
         let mut g = vec![Vec3::zeros(); x.len()];
-        cmps_gradient(&pairs, &phi, &ops, &pmin, &mut g);
+        cmps_gradient(pairs.all(), &phi, &ops, &pmin, &mut g);
         // Equal and opposite pair forces: they sum to zero.
         let total: Vec3 = g.iter().sum();
         let scale: f64 = g.iter().map(|v| v.norm()).sum();
@@ -314,14 +315,14 @@ mod tests {
         let rho: Vec<f64> = (0..x.len()).map(|k| 1.0 + 0.05 * (k % 5) as f64).collect();
         let phi: Vec<f64> = x.iter().map(|p| p.x * p.x - p.y).collect();
         let mut g = vec![Vec3::zeros(); x.len()];
-        symmetric_gradient(&pairs, &phi, &mass, &rho, &ops, &mut g);
+        symmetric_gradient(pairs.all(), &phi, &mass, &rho, &ops, &mut g);
         // Σ_i (m_i/ρ_i) ⟨∇φ⟩_i = 0: pairwise antisymmetric forces.
         let total: Vec3 = (0..x.len()).map(|i| mass[i] / rho[i] * g[i]).sum();
         let scale: f64 = (0..x.len()).map(|i| mass[i] / rho[i] * g[i].norm()).sum();
         assert!(total.norm() < 1e-13 * scale);
         // Uniform m, ρ, φ = 1 at an interior lattice particle: Σ ∇W = 0 by symmetry.
         let ones = vec![1.0; x.len()];
-        symmetric_gradient(&pairs, &ones, &ones, &ones, &ops, &mut g);
+        symmetric_gradient(pairs.all(), &ones, &ones, &ones, &ops, &mut g);
         assert!(g[c].norm() < 1e-12);
     }
 }

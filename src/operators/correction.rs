@@ -11,13 +11,18 @@
 
 use super::pair_coefficients::{Factors, PairCoefficients};
 use crate::geometry::{Dim, Vec3};
-use crate::pair_list::{adding, par_for_each, PairList, Radial};
+use crate::pair_list::{adding, par_for_each, PairView, Radial};
 use nalgebra::{Matrix2, Matrix3};
 
 /// `M_i⁻¹` for every particle; the identity where `M_i` is near singular
 /// (a particle with too few neighbours in some direction, e.g. at a free
 /// surface, keeps the plain operator). In 2D the z row and column are the identity.
-pub fn correction_matrices<C: PairCoefficients + ?Sized>(pairs: &PairList, c: &C, dim: Dim, out: &mut [Matrix3<f64>]) {
+pub fn correction_matrices<C: PairCoefficients + ?Sized>(
+    pairs: PairView<'_>,
+    c: &C,
+    dim: Dim,
+    out: &mut [Matrix3<f64>],
+) {
     moment_matrices(pairs, c, dim, out);
     invert_moments(out, dim);
 }
@@ -35,8 +40,8 @@ fn add_outer<const D: usize>(m: &mut Matrix3<f64>, a: f64, x: &Vec3, y: &Vec3) {
 }
 
 /// `M_i = Σ_j G_ij (x_j − x_i)(x_j − x_i)ᵀ` (not inverted), overwriting `out`.
-pub fn moment_matrices<C: PairCoefficients + ?Sized>(pairs: &PairList, c: &C, dim: Dim, out: &mut [Matrix3<f64>]) {
-    fn sum<const D: usize, C: PairCoefficients + ?Sized>(pairs: &PairList, c: &C, out: &mut [Matrix3<f64>]) {
+pub fn moment_matrices<C: PairCoefficients + ?Sized>(pairs: PairView<'_>, c: &C, dim: Dim, out: &mut [Matrix3<f64>]) {
+    fn sum<const D: usize, C: PairCoefficients + ?Sized>(pairs: PairView<'_>, c: &C, out: &mut [Matrix3<f64>]) {
         let s = Factors::of(c);
         pairs.for_each_weighted_pair((c, Radial::Grad), out, adding(), |p, g, mi, mj| {
             add_outer::<D>(mi, g * s.get(p.j as usize), &p.dx, &p.dx);
@@ -148,7 +153,7 @@ fn symmetric_eigen(a: &Matrix3<f64>, d: usize) -> ([f64; 3], Matrix3<f64>) {
 
 /// `⟨∇φ⟩_i = M_i⁻¹ Σ_j G_ij (φ_j − φ_i)(x_j − x_i)`.
 pub fn corrected_gradient<C: PairCoefficients + ?Sized>(
-    pairs: &PairList,
+    pairs: PairView<'_>,
     phi: &[f64],
     c: &C,
     corr: &[Matrix3<f64>],
@@ -162,14 +167,19 @@ pub fn corrected_gradient<C: PairCoefficients + ?Sized>(
 
 /// `⟨∇·u⟩_i = tr(M_i⁻¹ Σ_j G_ij (x_j − x_i)(u_j − u_i)ᵀ)`.
 pub fn corrected_divergence<C: PairCoefficients + ?Sized>(
-    pairs: &PairList,
+    pairs: PairView<'_>,
     u: &[Vec3],
     (c, dim): (&C, Dim),
     corr: &[Matrix3<f64>],
     tensor: &mut [Matrix3<f64>],
     out: &mut [f64],
 ) {
-    fn sum<const D: usize, C: PairCoefficients + ?Sized>(pairs: &PairList, u: &[Vec3], c: &C, t: &mut [Matrix3<f64>]) {
+    fn sum<const D: usize, C: PairCoefficients + ?Sized>(
+        pairs: PairView<'_>,
+        u: &[Vec3],
+        c: &C,
+        t: &mut [Matrix3<f64>],
+    ) {
         let s = Factors::of(c);
         pairs.for_each_weighted_pair((c, Radial::Grad), t, adding(), |p, g, ti, tj| {
             let (i, j) = (p.i as usize, p.j as usize);
@@ -191,6 +201,7 @@ pub fn corrected_divergence<C: PairCoefficients + ?Sized>(
 mod tests {
     use super::*;
     use crate::operators::particle_sets::jittered_mps_fixture;
+    use crate::pair_list::PairList;
 
     /// On a jittered set the corrected operators are exact for linear fields
     /// (to round-off), where the plain ones are not.
@@ -208,14 +219,14 @@ mod tests {
             .map(|p| Vec3::new(2.0 * p.x + p.y, -p.x + 0.5 * p.y, 0.0))
             .collect();
         let mut corr = vec![Matrix3::zeros(); x.len()];
-        correction_matrices(&pairs, &ops, dim, &mut corr);
+        correction_matrices(pairs.all(), &ops, dim, &mut corr);
         let mut g = vec![Vec3::zeros(); x.len()];
         let mut plain = vec![Vec3::zeros(); x.len()];
-        corrected_gradient(&pairs, &phi, &ops, &corr, &mut g);
-        crate::operators::gradient(&pairs, &phi, &ops, &mut plain);
+        corrected_gradient(pairs.all(), &phi, &ops, &corr, &mut g);
+        crate::operators::gradient(pairs.all(), &phi, &ops, &mut plain);
         let mut t = vec![Matrix3::zeros(); x.len()];
         let mut div = vec![0.0; x.len()];
-        corrected_divergence(&pairs, &u, (&ops, dim), &corr, &mut t, &mut div);
+        corrected_divergence(pairs.all(), &u, (&ops, dim), &corr, &mut t, &mut div);
         let interior = |p: &Vec3| (0..2).all(|k| p[k] > 4.0 * l0 && p[k] < 1.0 - 4.0 * l0);
         let (mut worst, mut worst_plain, mut worst_div) = (0.0f64, 0.0f64, 0.0f64);
         for i in (0..x.len()).filter(|&i| interior(&x[i])) {

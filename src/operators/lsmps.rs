@@ -31,7 +31,11 @@ fn basis(dx: &Vec3, inv_re: f64) -> V5 {
 /// Where `M_i` is singular or ill-conditioned (reciprocal condition below
 /// 1e-8, e.g. at a free surface), `R_i` is `None` and the caller keeps a
 /// first-order operator.
-pub fn lsmps_rows<C: PairCoefficients + ?Sized>(pairs: &[Pair], c: &C, out: &mut [Option<GradientRows>]) {
+pub fn lsmps_rows<'p, C: PairCoefficients + ?Sized>(
+    pairs: impl IntoIterator<Item = &'p Pair>,
+    c: &C,
+    out: &mut [Option<GradientRows>],
+) {
     let re = c.grad_radius();
     let inv_re = 1.0 / re;
     let mut m = vec![SMatrix::<f64, 5, 5>::zeros(); out.len()];
@@ -65,8 +69,8 @@ pub fn lsmps_rows<C: PairCoefficients + ?Sized>(pairs: &[Pair], c: &C, out: &mut
 
 /// `∇φ` with LSMPS where `rows[i]` exists; `fallback[i]` (a first-order
 /// gradient already computed) elsewhere.
-pub fn lsmps_gradient<C: PairCoefficients + ?Sized>(
-    pairs: &[Pair],
+pub fn lsmps_gradient<'p, C: PairCoefficients + ?Sized>(
+    pairs: impl IntoIterator<Item = &'p Pair> + Copy,
     phi: &[f64],
     c: &C,
     rows: &[Option<GradientRows>],
@@ -83,8 +87,8 @@ pub fn lsmps_gradient<C: PairCoefficients + ?Sized>(
 }
 
 /// `∇²φ` with LSMPS where `rows[i]` exists (else `out[i]` is kept).
-pub fn lsmps_laplacian<C: PairCoefficients + ?Sized>(
-    pairs: &[Pair],
+pub fn lsmps_laplacian<'p, C: PairCoefficients + ?Sized>(
+    pairs: impl IntoIterator<Item = &'p Pair> + Copy,
     phi: &[f64],
     c: &C,
     rows: &[Option<GradientRows>],
@@ -100,7 +104,12 @@ pub fn lsmps_laplacian<C: PairCoefficients + ?Sized>(
 }
 
 /// `Σ_j ω_ij (φ_j − φ_i) p_ij` for every particle, `φ` read through `phi(k)`.
-fn accumulate<C: PairCoefficients + ?Sized>(pairs: &[Pair], phi: impl Fn(usize) -> f64, c: &C, acc: &mut [V5]) {
+fn accumulate<'p, C: PairCoefficients + ?Sized>(
+    pairs: impl IntoIterator<Item = &'p Pair>,
+    phi: impl Fn(usize) -> f64,
+    c: &C,
+    acc: &mut [V5],
+) {
     let inv_re = 1.0 / c.grad_radius();
     acc.fill(V5::zeros());
     for p in pairs {
@@ -117,8 +126,8 @@ fn accumulate<C: PairCoefficients + ?Sized>(pairs: &[Pair], phi: impl Fn(usize) 
 }
 
 /// `∇·u = ∂u/∂x + ∂v/∂y` with LSMPS where `rows[i]` exists (else `out[i]` is kept).
-pub fn lsmps_divergence<C: PairCoefficients + ?Sized>(
-    pairs: &[Pair],
+pub fn lsmps_divergence<'p, C: PairCoefficients + ?Sized>(
+    pairs: impl IntoIterator<Item = &'p Pair> + Copy,
     u: &[Vec3],
     c: &C,
     rows: &[Option<GradientRows>],

@@ -8,7 +8,7 @@ use crate::kernels::lattice::{MpsConstants, SelfTerm};
 use crate::kernels::{mps_weights, sph, table, FromKernel, Kernel, KernelWeight, TableKernel, Weight, BATCH};
 use crate::neighbours::Pair;
 use crate::operators::{self, MpsOperators, PairCoefficients, SphOperators, Volumes};
-use crate::pair_list::{par_for_each, PairList};
+use crate::pair_list::{par_for_each, PairView};
 use crate::scene::{LaplacianForm, Method, Normalisation};
 use anyhow::Result;
 use std::sync::Arc;
@@ -158,7 +158,7 @@ impl Discretisation {
 
     /// `n_i / n0` (or `ρ_i / ρ0`) and the neighbour count within the density radius.
     /// `acc` is scratch, kept by the caller across steps.
-    pub fn density_ratio(&self, pairs: &PairList, ratio: &mut [f64], count: &mut [u32], acc: &mut Vec<(f64, u32)>) {
+    pub fn density_ratio(&self, pairs: PairView<'_>, ratio: &mut [f64], count: &mut [u32], acc: &mut Vec<(f64, u32)>) {
         self.density.ratio(pairs, ratio, count, acc);
     }
 
@@ -209,7 +209,7 @@ impl DensitySum {
         }
     }
 
-    fn ratio(&self, pairs: &PairList, ratio: &mut [f64], count: &mut [u32], acc: &mut Vec<(f64, u32)>) {
+    fn ratio(&self, pairs: PairView<'_>, ratio: &mut [f64], count: &mut [u32], acc: &mut Vec<(f64, u32)>) {
         // The shape at each pair of a batch, in one call of the weight or
         // kernel (pairs beyond the radius asked inside its domain, unused).
         type Shape<'a> = Box<dyn Fn(&[Pair], &mut [f64]) + Sync + 'a>;
@@ -309,6 +309,7 @@ mod tests {
     use super::*;
     use crate::geometry::Domain;
     use crate::neighbours::CellList;
+    use crate::pair_list::PairList;
     use crate::scene::{IsphMethod, MpsMethod};
 
     /// A jittered block.
@@ -363,7 +364,7 @@ mod tests {
                 let mut out = vec![0.0; x.len()];
                 let mut count = vec![0; x.len()];
                 disc.density_ratio(
-                    &PairList::new(pairs_of(&moved, r)),
+                    PairList::new(pairs_of(&moved, r)).all(),
                     &mut out,
                     &mut count,
                     &mut Vec::new(),

@@ -21,7 +21,7 @@
 
 use crate::geometry::{Dim, Vec3};
 use crate::kernels::{lattice_neighbours, MpsConstants, SelfTerm, Weight};
-use crate::pair_list::{PairList, MIN_PARTICLES_PER_TASK};
+use crate::pair_list::{PairView, MIN_PARTICLES_PER_TASK};
 use crate::particles::Kind;
 use crate::scene::{DryWall, FreeSurface};
 use rayon::prelude::*;
@@ -80,7 +80,7 @@ impl SurfaceDetector {
     }
 
     /// Marks `out[i]` for the free-surface particles among `kind` (dummies never are).
-    pub fn detect(&mut self, pairs: &PairList, kind: &[Kind], out: &mut [bool]) -> SurfaceCounts {
+    pub fn detect(&mut self, pairs: PairView<'_>, kind: &[Kind], out: &mut [bool]) -> SurfaceCounts {
         let n = kind.len();
         self.acc.clear();
         self.acc.resize(
@@ -171,6 +171,7 @@ mod tests {
     use crate::geometry::Domain;
     use crate::kernels::Koshizuka;
     use crate::neighbours::CellList;
+    use crate::pair_list::PairList;
 
     /// A block of fluid `nx × ny` on the lattice of spacing 1, open on every side.
     fn block(nx: usize, ny: usize) -> (Vec<Vec3>, PairList) {
@@ -202,7 +203,7 @@ mod tests {
         let kind = vec![Kind::Fluid; x.len()];
         for a in [0.0, 0.2] {
             let mut fs = vec![false; x.len()];
-            detector(a).detect(&pairs, &kind, &mut fs);
+            detector(a).detect(pairs.all(), &kind, &mut fs);
             for (k, p) in x.iter().enumerate() {
                 let edge = p.x < 1.0 || p.y < 1.0 || p.x > 11.0 || p.y > 9.0;
                 assert_eq!(fs[k], edge, "asymmetry {a}: particle at {p:?}");
@@ -237,11 +238,11 @@ mod tests {
         let kind = vec![Kind::Fluid; x.len()];
         let deep = |p: &Vec3| p.x > 3.0 && p.y > 3.0 && p.x < 17.0 && p.y < 17.0;
         let mut plain = vec![false; x.len()];
-        detector(0.0).detect(&pairs, &kind, &mut plain);
+        detector(0.0).detect(pairs.all(), &kind, &mut plain);
         let plain_inside = (0..x.len()).filter(|&k| deep(&x[k]) && plain[k]).count();
         assert!(plain_inside > 0, "n < β n0 alone marks particles deep inside");
         let mut fs = vec![false; x.len()];
-        let c = detector(0.2).detect(&pairs, &kind, &mut fs);
+        let c = detector(0.2).detect(pairs.all(), &kind, &mut fs);
         let inside = (0..x.len()).filter(|&k| deep(&x[k]) && fs[k]).count();
         assert_eq!(
             inside, 0,

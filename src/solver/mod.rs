@@ -148,8 +148,6 @@ pub struct Projection<'s> {
     cells: CellList,
     /// All pairs at `r*` within the largest radius.
     pairs: PairList,
-    /// Pairs without dummy particles: the PPE, gradient and divergence.
-    pressure_pairs: PairList,
     /// Walls are mirror images of the fluid (else wall particles are PPE rows).
     mirror_walls: bool,
     /// The images of mirror walls at `r*`.
@@ -285,7 +283,6 @@ impl<'s> Projection<'s> {
             search_radius: search,
             cells,
             pairs: PairList::default(),
-            pressure_pairs: PairList::default(),
             mirror_walls,
             images: Vec::new(),
             pi: Vec::new(),
@@ -417,20 +414,18 @@ impl<'s> Projection<'s> {
             });
         }
         stages::wrap_periodic(&self.domain, &mut state.x);
-        self.cells.pair_list(&state.x, &mut self.pairs)?;
-        self.pressure_pairs.clear();
         let kind = &state.kind;
         if self.stages.walls {
-            // Mirror walls: fluid pairs (walls are the fluid's images). Wall rows: no dummies.
+            // The pressure's pairs lead each strip of the list. Mirror walls:
+            // fluid pairs (walls are the fluid's images). Wall rows: no dummies.
             let mirror = self.mirror_walls;
-            self.pressure_pairs.filter_from(&self.pairs, |p| {
-                let (ki, kj) = (kind[p.i as usize], kind[p.j as usize]);
+            self.cells.pair_list_leading(&state.x, &mut self.pairs, |i| {
                 if mirror {
-                    ki == Kind::Fluid && kj == Kind::Fluid
+                    kind[i] == Kind::Fluid
                 } else {
-                    ki != Kind::Dummy && kj != Kind::Dummy
+                    kind[i] != Kind::Dummy
                 }
-            });
+            })?;
             if mirror {
                 let r = self.disc.ops.radius();
                 mirror::entries(
@@ -443,14 +438,16 @@ impl<'s> Projection<'s> {
                     &mut self.images,
                 );
             }
+        } else {
+            self.cells.pair_list(&state.x, &mut self.pairs)?;
         }
         if self.stages.correction || self.stages.lsmps {
-            let ppairs = pressure_pairs(self.stages.walls, &self.pressure_pairs, &self.pairs);
+            let ppairs = self.pairs.leading();
             if self.stages.correction {
                 operators::correction_matrices(ppairs, self.disc.ops.as_ref(), self.domain.dim, &mut self.corr);
             }
             if self.stages.lsmps {
-                lsmps::lsmps_rows(&ppairs.pairs, self.disc.ops.as_ref(), &mut self.ls_rows);
+                lsmps::lsmps_rows(ppairs, self.disc.ops.as_ref(), &mut self.ls_rows);
             }
         }
         self.times.neighbours += t.elapsed().as_secs_f64();
@@ -459,8 +456,12 @@ impl<'s> Projection<'s> {
         let t = Instant::now();
         if self.stages.density {
             self.runs.density += 1;
-            self.disc
-                .density_ratio(&self.pairs, &mut self.ratio, &mut self.count, &mut self.density_scratch);
+            self.disc.density_ratio(
+                self.pairs.all(),
+                &mut self.ratio,
+                &mut self.count,
+                &mut self.density_scratch,
+            );
         } else {
             self.ratio.fill(1.0);
         }
@@ -535,7 +536,7 @@ impl<'s> Projection<'s> {
         let mut surface = SurfaceCounts::default();
         if let Some(det) = self.surface.as_mut() {
             self.runs.free_surface += 1;
-            surface = det.detect(&self.pairs, &state.kind, &mut state.free_surface);
+            surface = det.detect(self.pairs.all(), &state.kind, &mut state.free_surface);
         }
         // The unknowns: fluid and wall particles off the free surface; with
         // mirror walls the wall particles are images of the fluid, not unknowns.
@@ -553,13 +554,13 @@ impl<'s> Projection<'s> {
             // the pressure when gravity is in it: `Π = P − ρ g·x` is not 0 there.
             let (fs, kind) = (&state.free_surface, &state.kind);
             let dry = |i: u32| kind[i as usize] != Kind::Fluid && fs[i as usize];
-            self.pressure_pairs.retain(|p| !dry(p.i) && !dry(p.j));
+            self.pairs.demote(|p| dry(p.i) || dry(p.j));
         }
         self.times.free_surface += t.elapsed().as_secs_f64();
 
         // 5. The PPE: ⟨∇²P⟩ = s (eqs. 8, 31), in PETSc.
         let t = Instant::now();
-        let ppairs = pressure_pairs(self.stages.walls, &self.pressure_pairs, &self.pairs);
+        let ppairs = self.pairs.leading();
         let pc = &self.scene.pressure;
         let needs_div = matches!(pc.source, Source::Divergence | Source::Mixed);
         if needs_div {
@@ -575,7 +576,7 @@ impl<'s> Projection<'s> {
                 );
                 if self.stages.lsmps {
                     let (r, a) = (&self.ls_rows, &mut self.ls_acc2);
-                    lsmps::lsmps_divergence(&ppairs.pairs, &state.u, self.disc.ops.as_ref(), r, a, &mut self.div);
+                    lsmps::lsmps_divergence(ppairs, &state.u, self.disc.ops.as_ref(), r, a, &mut self.div);
                 }
             } else {
                 operators::divergence(ppairs, &state.u, self.disc.ops.as_ref(), &mut self.div);
@@ -724,7 +725,7 @@ impl<'s> Projection<'s> {
             }
             if self.stages.lsmps && pc.gradient == Gradient::Difference {
                 let (r, a) = (&self.ls_rows, &mut self.ls_acc);
-                lsmps::lsmps_gradient(&ppairs.pairs, &self.pi, self.disc.ops.as_ref(), r, a, &mut self.grad);
+                lsmps::lsmps_gradient(ppairs, &self.pi, self.disc.ops.as_ref(), r, a, &mut self.grad);
             }
         }
         let g_pi = self.gravity_in_pressure;
@@ -784,7 +785,7 @@ impl<'s> Projection<'s> {
             let dcoef = sh.coefficient * re * u_max * dt;
             let fs = self.stages.free_surface.then_some(&state.free_surface[..]);
             stages::shifting(
-                &self.pairs,
+                self.pairs.all(),
                 self.disc.ops.as_ref(),
                 &state.kind,
                 fs,
@@ -892,7 +893,7 @@ impl<'s> Projection<'s> {
         for _ in 0..m {
             if !self.stages.lsmps {
                 // All components in one pass, each with the bits of the scalar Laplacian.
-                operators::vector_laplacian(&self.pairs, &state.u, self.disc.ops.as_ref(), &mut self.scratch);
+                operators::vector_laplacian(self.pairs.all(), &state.u, self.disc.ops.as_ref(), &mut self.scratch);
                 let (kind, lap) = (&state.kind, &self.scratch);
                 par_for_each(&mut state.u, |i, u| {
                     if kind[i] == Kind::Fluid {
@@ -907,11 +908,11 @@ impl<'s> Projection<'s> {
                 for (c, u) in self.comp.iter_mut().zip(&state.u) {
                     *c = u[k];
                 }
-                operators::laplacian(&self.pairs, &self.comp, self.disc.ops.as_ref(), &mut self.lap);
+                operators::laplacian(self.pairs.all(), &self.comp, self.disc.ops.as_ref(), &mut self.lap);
                 if self.stages.lsmps {
-                    let ppairs = pressure_pairs(self.stages.walls, &self.pressure_pairs, &self.pairs);
+                    let ppairs = self.pairs.leading();
                     let (r, a) = (&self.ls_rows, &mut self.ls_acc);
-                    lsmps::lsmps_laplacian(&ppairs.pairs, &self.comp, self.disc.ops.as_ref(), r, a, &mut self.lap);
+                    lsmps::lsmps_laplacian(ppairs, &self.comp, self.disc.ops.as_ref(), r, a, &mut self.lap);
                 }
                 for i in 0..n {
                     if state.kind[i] == Kind::Fluid {
@@ -926,16 +927,6 @@ impl<'s> Projection<'s> {
     /// The PPE solver's description after options ("cg + hypre").
     pub fn solver_description(&self) -> String {
         self.ppe.describe()
-    }
-}
-
-/// The pairs of the pressure operators (PPE, gradient, divergence): without
-/// dummy particles when there are walls, else all pairs.
-fn pressure_pairs<'a>(walls: bool, pressure: &'a PairList, all: &'a PairList) -> &'a PairList {
-    if walls {
-        pressure
-    } else {
-        all
     }
 }
 

@@ -13,7 +13,7 @@
 
 use super::mirror::MirrorEntry;
 use crate::operators::{Factors, PairCoefficients};
-use crate::pair_list::{as_atomic_f64, as_atomic_i32, PairList, Radial, MIN_PARTICLES_PER_TASK};
+use crate::pair_list::{as_atomic_f64, as_atomic_i32, PairView, Radial, MIN_PARTICLES_PER_TASK};
 use crate::parallel::Halo;
 use crate::petsc::{ArrayBin, Ksp, KspConfig, Matrix, NullSpace, Session, SolveStats};
 use anyhow::{Context, Result};
@@ -77,7 +77,7 @@ pub struct PpeReport {
 #[derive(Clone, Copy)]
 pub struct PpeSystem<'a> {
     /// The pairs of the Laplacian.
-    pub pairs: &'a PairList,
+    pub pairs: PairView<'a>,
     /// Images in mirror walls: `i` sees the image of `a`, whose `φ` is `φ_a`.
     pub mirror: &'a [MirrorEntry],
     /// `unknown[i]`: `i` has a row (else `φ_i = known[i]`, a Dirichlet value).

@@ -5,7 +5,7 @@
 use crate::geometry::{Domain, Vec3};
 use crate::neighbours::Pair;
 use crate::operators::{self, Factors, PairCoefficients};
-use crate::pair_list::{par_for_each, PairList, Radial, MIN_PARTICLES_PER_TASK};
+use crate::pair_list::{par_for_each, PairView, Radial, MIN_PARTICLES_PER_TASK};
 use crate::particles::Kind;
 use crate::scene::{Pressure, Source};
 use rayon::prelude::*;
@@ -58,7 +58,7 @@ pub struct ShiftSize {
 }
 
 pub fn shifting<C: PairCoefficients + ?Sized>(
-    pairs: &PairList,
+    pairs: PairView<'_>,
     ops: &C,
     kind: &[Kind],
     free_surface: Option<&[bool]>,
@@ -119,7 +119,7 @@ pub fn shifting<C: PairCoefficients + ?Sized>(
 /// the first-order Taylor correction of the velocity of a shifted particle.
 /// `grad` is scratch.
 pub fn shift_velocity<C: PairCoefficients + ?Sized>(
-    pairs: &PairList,
+    pairs: PairView<'_>,
     ops: &C,
     dim: usize,
     (u, dr): (&[Vec3], &[Vec3]),
