@@ -344,7 +344,8 @@ impl CellList {
                     .map(|&c| self.strip_of_row(c as usize / per_row) as u32),
             );
         }
-        out.set_strips(&starts, strip_of);
+        // Strip 0 reaches the last strip only across a periodic boundary.
+        out.set_strips(&starts, strip_of, self.periodic[self.dim.d() - 1]);
         if lead.is_some() {
             out.set_leads(&ends);
         }

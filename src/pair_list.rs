@@ -39,6 +39,9 @@ pub struct PairList {
     leads: Vec<usize>,
     /// The strip of each particle (empty: one strip).
     strip_of: Vec<u32>,
+    /// Strip 0 reaches the last strip (periodic along the strip axis): the
+    /// loops need the second spill.
+    wraps: bool,
     /// Room for the spills of `for_each_pair`, reused across calls.
     scratch: Scratch,
 }
@@ -128,7 +131,7 @@ impl PairList {
             pairs,
             ..PairList::default()
         };
-        list.set_strips(&[], Vec::new());
+        list.set_strips(&[], Vec::new(), false);
         list
     }
 
@@ -143,17 +146,19 @@ impl PairList {
     /// Sets the strip bounds (first pair of each strip after the first, in
     /// order) and each particle's strip. Called by the cell list, which
     /// guarantees the property of the module comment; anything else should
-    /// pass none (one strip).
-    pub(crate) fn set_strips(&mut self, starts: &[usize], strip_of: Vec<u32>) {
+    /// pass none (one strip). `wraps`: strip 0 reaches the last strip.
+    pub(crate) fn set_strips(&mut self, starts: &[usize], strip_of: Vec<u32>, wraps: bool) {
         self.strips.clear();
         self.strips.push(0);
         self.strips.extend_from_slice(starts);
         self.strips.push(self.pairs.len());
         self.strip_of = strip_of;
+        self.wraps = wraps;
         self.leads.clear();
         if self.strips.len() < 3 || self.strip_of.is_empty() {
             self.strips = vec![0, self.pairs.len()];
             self.strip_of.clear();
+            self.wraps = false;
         }
     }
 
@@ -266,6 +271,11 @@ impl<'a> PairView<'a> {
         self.list.strip_count()
     }
 
+    /// Strip 0 reaches the last strip: a loop needs its second spill.
+    pub fn wraps(&self) -> bool {
+        self.list.wraps
+    }
+
     /// The pairs, strip after strip.
     pub fn iter(&self) -> PairIter<'a> {
         PairIter {
@@ -311,7 +321,7 @@ impl<'a> PairView<'a> {
             // boundary, into the last strip. Anything else breaks the one-writer
             // rule, so it stops here rather than race.
             assert!(
-                k == 0 && s + 1 == self.list.strip_count(),
+                k == 0 && s + 1 == self.list.strip_count() && self.list.wraps,
                 "pair of strip {k} reaches particle {i} of strip {s}"
             );
             Target::Wrap
@@ -352,28 +362,34 @@ impl<'a> PairView<'a> {
         // or in a fresh buffer if a loop runs inside another.
         let mut fresh = Vec::new();
         let mut guard = self.list.scratch.0.try_lock().ok();
-        let words = (2 * n * std::mem::size_of::<T>()).div_ceil(8);
+        // The second spill only where strip 0 reaches the last strip.
+        let spills = if self.list.wraps { 2 } else { 1 };
+        let words = (spills * n * std::mem::size_of::<T>()).div_ceil(8);
         let buffer: &mut Vec<u64> = guard.as_deref_mut().unwrap_or(&mut fresh);
         if buffer.len() < words {
+            // Exactly: doubling would hold up to twice the largest loop's need.
+            buffer.reserve_exact(words - buffer.len());
             buffer.resize(words, 0);
         }
         assert!(std::mem::align_of::<T>() <= std::mem::align_of::<u64>());
-        // SAFETY: the buffer has room for 2n values of T, suitably aligned
-        // (asserted); it is borrowed exclusively here; as MaybeUninit nothing
-        // is read before it is written just below.
+        // SAFETY: the buffer has room for `spills` n values of T, suitably
+        // aligned (asserted); it is borrowed exclusively here; as MaybeUninit
+        // nothing is read before it is written just below.
         let slots =
-            unsafe { std::slice::from_raw_parts_mut(buffer.as_mut_ptr() as *mut std::mem::MaybeUninit<T>, 2 * n) };
+            unsafe { std::slice::from_raw_parts_mut(buffer.as_mut_ptr() as *mut std::mem::MaybeUninit<T>, spills * n) };
         slots.par_iter_mut().with_min_len(MIN_PARTICLES_PER_TASK).for_each(|s| {
             s.write(identity);
         });
         // SAFETY: every slot now holds a T; T is Copy, so nothing is dropped.
-        let spills = unsafe { std::slice::from_raw_parts_mut(slots.as_mut_ptr() as *mut T, 2 * n) };
-        let (next, wrap) = spills.split_at_mut(n);
+        let slots = unsafe { std::slice::from_raw_parts_mut(slots.as_mut_ptr() as *mut T, spills * n) };
+        let (next, wrap) = slots.split_at_mut(n);
         self.split_loop(out, [next, wrap], pre, f);
         let (next, wrap) = (&*next, &*wrap);
         par_for_each(out, |i, o| {
             combine(o, next[i]);
-            combine(o, wrap[i]);
+            if let Some(w) = wrap.get(i) {
+                combine(o, *w);
+            }
         });
     }
 
@@ -402,8 +418,9 @@ impl<'a> PairView<'a> {
         self.split_loop(out, spills, batch_of(c, which), nonzero(f));
     }
 
-    /// As `for_each_pair`, leaving the spills uncombined (each must be as long
-    /// as `out` when there are strips; empty otherwise).
+    /// As `for_each_pair`, leaving the spills uncombined (each as long as
+    /// `out` when there are strips, the second empty unless the list
+    /// `wraps`; both empty otherwise).
     pub fn for_each_pair_split<T: Send>(
         &self,
         out: &mut [T],
@@ -425,9 +442,10 @@ impl<'a> PairView<'a> {
     ) {
         let len = out.len();
         let [next, wrap] = spills;
+        let wrap_len = if self.list.wraps { len } else { 0 };
         assert!(
             self.list.strip_of.is_empty()
-                || (next.len() == len && wrap.len() == len && self.list.strip_of.len() >= len),
+                || (next.len() == len && wrap.len() == wrap_len && self.list.strip_of.len() >= len),
             "spills of {} and {} for {len} particles",
             next.len(),
             wrap.len()

@@ -218,7 +218,10 @@ fn safe_layer() {
     let mut r2 = next.create_vector().unwrap();
     next.mult(&x2, &mut r2).unwrap();
     r2.axpy(-1.0, &b2).unwrap();
-    assert!(r2.norm2().unwrap() <= 1e-7 * b2.norm2().unwrap(), "the reused hierarchy's answer");
+    assert!(
+        r2.norm2().unwrap() <= 1e-7 * b2.norm2().unwrap(),
+        "the reused hierarchy's answer"
+    );
     ksp.set_reuse_preconditioner(false).unwrap();
 
     // Null space: removing it from the constant vector leaves zero.

@@ -248,7 +248,8 @@ impl<'s> PressureSolver<'s> {
         let own = |r: i32| owned.contains(&r);
         let [mine, next, wrap] = &mut self.sums;
         let parts = if pairs.strip_count() > 1 { n } else { 0 };
-        for (v, len) in [(&mut *mine, n), (&mut *next, parts), (&mut *wrap, parts)] {
+        let wraps = if pairs.wraps() { parts } else { 0 };
+        for (v, len) in [(&mut *mine, n), (&mut *next, parts), (&mut *wrap, wraps)] {
             v.clear();
             v.resize(len, RowSums::default());
         }
