@@ -27,12 +27,62 @@ pub struct VtuData {
     pub particles: Particles,
 }
 
-/// One array of the appended block.
-struct Array {
+/// One array of the appended block, written straight from the particles
+/// (no copy of a frame in memory: at 10⁶ particles that was ~90 MB at the
+/// run's peak).
+struct Array<'a> {
     name: &'static str,
     vtk_type: &'static str,
     components: usize,
-    bytes: Vec<u8>,
+    values: Values<'a>,
+}
+
+/// The values of an [`Array`], as they go to the file (little-endian).
+enum Values<'a> {
+    Vec3(&'a [Vec3]),
+    F64(&'a [f64]),
+    Bool(&'a [bool]),
+    Kind(&'a [Kind]),
+    U32(&'a [u32]),
+    /// `from, from + 1, …` (`n` of them), as Int64.
+    Count {
+        from: i64,
+        n: usize,
+    },
+    /// `n` bytes `b`.
+    Repeat {
+        b: u8,
+        n: usize,
+    },
+}
+
+impl Values<'_> {
+    /// Bytes in the file.
+    fn len(&self) -> usize {
+        match self {
+            Values::Vec3(v) => 24 * v.len(),
+            Values::F64(v) => 8 * v.len(),
+            Values::Bool(v) => v.len(),
+            Values::Kind(v) => v.len(),
+            Values::U32(v) => 4 * v.len(),
+            Values::Count { n, .. } => 8 * n,
+            Values::Repeat { n, .. } => *n,
+        }
+    }
+
+    fn write(&self, w: &mut impl Write) -> std::io::Result<()> {
+        match self {
+            Values::Vec3(v) => v
+                .iter()
+                .try_for_each(|x| [x.x, x.y, x.z].iter().try_for_each(|c| w.write_all(&c.to_le_bytes()))),
+            Values::F64(v) => v.iter().try_for_each(|x| w.write_all(&x.to_le_bytes())),
+            Values::Bool(v) => v.iter().try_for_each(|&b| w.write_all(&[b as u8])),
+            Values::Kind(v) => v.iter().try_for_each(|&k| w.write_all(&[k as u8])),
+            Values::U32(v) => v.iter().try_for_each(|x| w.write_all(&x.to_le_bytes())),
+            Values::Count { from, n } => (*from..*from + *n as i64).try_for_each(|x| w.write_all(&x.to_le_bytes())),
+            Values::Repeat { b, n } => (0..*n).try_for_each(|_| w.write_all(&[*b])),
+        }
+    }
 }
 
 /// Checks that every array of `p` has one entry per particle (the `# of points` check).
@@ -56,75 +106,68 @@ pub fn check_lengths(p: &Particles) -> Result<()> {
 pub fn write_vtu(path: &Path, particles: &Particles, time: f64, step: u64) -> Result<()> {
     check_lengths(particles).with_context(|| format!("cannot write {}", path.display()))?;
     let n = particles.len();
-    let vec3 = |v: &[Vec3]| {
-        v.iter()
-            .flat_map(|x| [x.x, x.y, x.z])
-            .flat_map(f64::to_le_bytes)
-            .collect()
-    };
-    let f64s = |v: &[f64]| v.iter().flat_map(|x| x.to_le_bytes()).collect();
     let point_data = vec![
         Array {
             name: "velocity",
             vtk_type: "Float64",
             components: 3,
-            bytes: vec3(&particles.u),
+            values: Values::Vec3(&particles.u),
         },
         Array {
             name: "pressure",
             vtk_type: "Float64",
             components: 1,
-            bytes: f64s(&particles.p),
+            values: Values::F64(&particles.p),
         },
         Array {
             name: "number_density",
             vtk_type: "Float64",
             components: 1,
-            bytes: f64s(&particles.n),
+            values: Values::F64(&particles.n),
         },
         Array {
             name: "free_surface",
             vtk_type: "UInt8",
             components: 1,
-            bytes: particles.free_surface.iter().map(|&b| b as u8).collect(),
+            values: Values::Bool(&particles.free_surface),
         },
         Array {
             name: "kind",
             vtk_type: "UInt8",
             components: 1,
-            bytes: particles.kind.iter().map(|&k| k as u8).collect(),
+            values: Values::Kind(&particles.kind),
         },
         Array {
             name: "id",
             vtk_type: "UInt32",
             components: 1,
-            bytes: particles.id.iter().flat_map(|i| i.to_le_bytes()).collect(),
+            values: Values::U32(&particles.id),
         },
     ];
     let points = Array {
         name: "Points",
         vtk_type: "Float64",
         components: 3,
-        bytes: vec3(&particles.x),
+        values: Values::Vec3(&particles.x),
     };
     let cells = vec![
         Array {
             name: "connectivity",
             vtk_type: "Int64",
             components: 1,
-            bytes: (0..n as i64).flat_map(i64::to_le_bytes).collect(),
+            values: Values::Count { from: 0, n },
         },
         Array {
             name: "offsets",
             vtk_type: "Int64",
             components: 1,
-            bytes: (1..=n as i64).flat_map(i64::to_le_bytes).collect(),
+            values: Values::Count { from: 1, n },
         },
         Array {
             name: "types",
             vtk_type: "UInt8",
             components: 1,
-            bytes: vec![VTK_VERTEX; n],
+            values: Values::Repeat { b: VTK_VERTEX, n },
         },
     ];
 
@@ -134,7 +177,7 @@ pub fn write_vtu(path: &Path, particles: &Particles, time: f64, step: u64) -> Re
             "{indent}<DataArray type=\"{}\" Name=\"{}\" NumberOfComponents=\"{}\" format=\"appended\" offset=\"{offset}\"/>\n",
             a.vtk_type, a.name, a.components
         );
-        offset += 8 + a.bytes.len();
+        offset += 8 + a.values.len();
         s
     };
     let mut xml = String::new();
@@ -165,12 +208,16 @@ pub fn write_vtu(path: &Path, particles: &Particles, time: f64, step: u64) -> Re
 
     let mut f = AtomicFile::create(path)?;
     let mut body = || -> std::io::Result<()> {
-        f.write_all(xml.as_bytes())?;
+        // A value at a time into a buffer of its own (the fast path of
+        // `write_all` inlined), flushed to the file in large writes.
+        let mut w = std::io::BufWriter::with_capacity(1 << 16, &mut f);
+        w.write_all(xml.as_bytes())?;
         for a in point_data.iter().chain([&points]).chain(&cells) {
-            f.write_all(&(a.bytes.len() as u64).to_le_bytes())?;
-            f.write_all(&a.bytes)?;
+            w.write_all(&(a.values.len() as u64).to_le_bytes())?;
+            a.values.write(&mut w)?;
         }
-        f.write_all(b"\n  </AppendedData>\n</VTKFile>\n")
+        w.write_all(b"\n  </AppendedData>\n</VTKFile>\n")?;
+        w.flush()
     };
     body().with_context(|| format!("cannot write {}", path.display()))?;
     f.commit()
