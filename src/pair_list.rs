@@ -42,6 +42,11 @@ pub struct PairList {
     /// Strip 0 reaches the last strip (periodic along the strip axis): the
     /// loops need the second spill.
     wraps: bool,
+    /// Where it wraps, each particle's place in the second spill, which
+    /// holds the last strip's particles only (`NO_WRAP`: another strip's).
+    wrap_slot: Vec<u32>,
+    /// The last strip's particles.
+    wrap_len: usize,
     /// Room for the spills of `for_each_pair`, reused across calls.
     scratch: Scratch,
 }
@@ -72,6 +77,9 @@ enum Target {
     /// In the last strip, from strip 0 across a periodic boundary: the second spill.
     Wrap,
 }
+
+/// `wrap_slot` of a particle outside the last strip.
+const NO_WRAP: u32 = u32::MAX;
 
 /// Which radial function of the pair coefficients an operator reads.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -155,10 +163,25 @@ impl PairList {
         self.strip_of = strip_of;
         self.wraps = wraps;
         self.leads.clear();
+        self.wrap_slot.clear();
+        self.wrap_len = 0;
         if self.strips.len() < 3 || self.strip_of.is_empty() {
             self.strips = vec![0, self.pairs.len()];
             self.strip_of.clear();
             self.wraps = false;
+        }
+        if self.wraps {
+            let last = (self.strip_count() - 1) as u32;
+            let mut w = 0u32;
+            self.wrap_slot.extend(self.strip_of.iter().map(|&s| {
+                if s == last {
+                    w += 1;
+                    w - 1
+                } else {
+                    NO_WRAP
+                }
+            }));
+            self.wrap_len = w as usize;
         }
     }
 
@@ -276,6 +299,21 @@ impl<'a> PairView<'a> {
         self.list.wraps
     }
 
+    /// The length of the second spill: the last strip's particles where the
+    /// list wraps, else none.
+    pub fn wrap_len(&self) -> usize {
+        self.list.wrap_len
+    }
+
+    /// Particle `i`'s place in the second spill, if it has one.
+    #[inline]
+    pub fn wrap_index(&self, i: usize) -> Option<usize> {
+        match self.list.wrap_slot.get(i) {
+            Some(&w) if w != NO_WRAP => Some(w as usize),
+            _ => None,
+        }
+    }
+
     /// The pairs, strip after strip.
     pub fn iter(&self) -> PairIter<'a> {
         PairIter {
@@ -362,9 +400,9 @@ impl<'a> PairView<'a> {
         // or in a fresh buffer if a loop runs inside another.
         let mut fresh = Vec::new();
         let mut guard = self.list.scratch.0.try_lock().ok();
-        // The second spill only where strip 0 reaches the last strip.
-        let spills = if self.list.wraps { 2 } else { 1 };
-        let words = (spills * n * std::mem::size_of::<T>()).div_ceil(8);
+        // The second spill only for the last strip, where strip 0 reaches it.
+        let slots_len = n + self.wrap_len();
+        let words = (slots_len * std::mem::size_of::<T>()).div_ceil(8);
         let buffer: &mut Vec<u64> = guard.as_deref_mut().unwrap_or(&mut fresh);
         if buffer.len() < words {
             // Exactly: doubling would hold up to twice the largest loop's need.
@@ -372,23 +410,23 @@ impl<'a> PairView<'a> {
             buffer.resize(words, 0);
         }
         assert!(std::mem::align_of::<T>() <= std::mem::align_of::<u64>());
-        // SAFETY: the buffer has room for `spills` n values of T, suitably
+        // SAFETY: the buffer has room for `slots_len` values of T, suitably
         // aligned (asserted); it is borrowed exclusively here; as MaybeUninit
         // nothing is read before it is written just below.
         let slots =
-            unsafe { std::slice::from_raw_parts_mut(buffer.as_mut_ptr() as *mut std::mem::MaybeUninit<T>, spills * n) };
+            unsafe { std::slice::from_raw_parts_mut(buffer.as_mut_ptr() as *mut std::mem::MaybeUninit<T>, slots_len) };
         slots.par_iter_mut().with_min_len(MIN_PARTICLES_PER_TASK).for_each(|s| {
             s.write(identity);
         });
         // SAFETY: every slot now holds a T; T is Copy, so nothing is dropped.
-        let slots = unsafe { std::slice::from_raw_parts_mut(slots.as_mut_ptr() as *mut T, spills * n) };
+        let slots = unsafe { std::slice::from_raw_parts_mut(slots.as_mut_ptr() as *mut T, slots_len) };
         let (next, wrap) = slots.split_at_mut(n);
         self.split_loop(out, [next, wrap], pre, f);
         let (next, wrap) = (&*next, &*wrap);
         par_for_each(out, |i, o| {
             combine(o, next[i]);
-            if let Some(w) = wrap.get(i) {
-                combine(o, *w);
+            if let Some(w) = self.wrap_index(i) {
+                combine(o, wrap[w]);
             }
         });
     }
@@ -418,9 +456,9 @@ impl<'a> PairView<'a> {
         self.split_loop(out, spills, batch_of(c, which), nonzero(f));
     }
 
-    /// As `for_each_pair`, leaving the spills uncombined (each as long as
-    /// `out` when there are strips, the second empty unless the list
-    /// `wraps`; both empty otherwise).
+    /// As `for_each_pair`, leaving the spills uncombined (when there are
+    /// strips the first as long as `out` and the second `wrap_len()` long,
+    /// particle `i` at `wrap_index(i)`; both empty otherwise).
     pub fn for_each_pair_split<T: Send>(
         &self,
         out: &mut [T],
@@ -442,7 +480,7 @@ impl<'a> PairView<'a> {
     ) {
         let len = out.len();
         let [next, wrap] = spills;
-        let wrap_len = if self.list.wraps { len } else { 0 };
+        let wrap_len = self.wrap_len();
         assert!(
             self.list.strip_of.is_empty()
                 || (next.len() == len && wrap.len() == wrap_len && self.list.strip_of.len() >= len),
@@ -465,10 +503,20 @@ impl<'a> PairView<'a> {
                     let (i, j) = (p.i as usize, p.j as usize);
                     assert!(i != j && i < len && j < len, "pair ({i}, {j}) of {len} particles");
                     let (ti, tj) = (self.target(k, i), self.target(k, j));
-                    // SAFETY: i ≠ j, both in bounds of their arrays (asserted); no other
-                    // task writes the same element of the same array (module comment,
-                    // checked by `target`).
-                    let (a, b) = unsafe { (&mut *views[ti as usize].0.add(i), &mut *views[tj as usize].0.add(j)) };
+                    // SAFETY: i ≠ j, both in bounds of their arrays (asserted; a `Wrap`
+                    // target is in the last strip, which has its slot of the second
+                    // spill); no other task writes the same element of the same array
+                    // (module comment, checked by `target`).
+                    let at = |t: Target, i: usize| match t {
+                        Target::Wrap => self.list.wrap_slot[i] as usize,
+                        _ => i,
+                    };
+                    let (a, b) = unsafe {
+                        (
+                            &mut *views[ti as usize].0.add(at(ti, i)),
+                            &mut *views[tj as usize].0.add(at(tj, j)),
+                        )
+                    };
                     f(p, v, a, b);
                 }
             }

@@ -248,7 +248,7 @@ impl<'s> PressureSolver<'s> {
         let own = |r: i32| owned.contains(&r);
         let [mine, next, wrap] = &mut self.sums;
         let parts = if pairs.strip_count() > 1 { n } else { 0 };
-        let wraps = if pairs.wraps() { parts } else { 0 };
+        let wraps = if parts > 0 { pairs.wrap_len() } else { 0 };
         for (v, len) in [(&mut *mine, n), (&mut *next, parts), (&mut *wrap, wraps)] {
             v.clear();
             v.resize(len, RowSums::default());
@@ -272,7 +272,9 @@ impl<'s> PressureSolver<'s> {
         if halo.is_some() {
             // Pairs of the owned rows only (the halo's own rows are another rank's).
             dirichlet_neighbour = (0..n).any(|i| {
-                let s = mine[i].mixed || next.get(i).is_some_and(|s| s.mixed) || wrap.get(i).is_some_and(|s| s.mixed);
+                let s = mine[i].mixed
+                    || next.get(i).is_some_and(|s| s.mixed)
+                    || pairs.wrap_index(i).is_some_and(|w| wrap[w].mixed);
                 s && own(row_of[i])
             });
         }
@@ -296,11 +298,10 @@ impl<'s> PressureSolver<'s> {
             row_ptr.push(acc);
             acc += 1;
             mine[i].diag = diag;
-            for part in [&mut *mine, &mut *next, &mut *wrap] {
-                if let Some(s) = part.get_mut(i) {
-                    s.cursor = acc;
-                    acc += s.count;
-                }
+            let last = pairs.wrap_index(i).map(|w| &mut wrap[w]);
+            for s in [Some(&mut mine[i]), next.get_mut(i), last].into_iter().flatten() {
+                s.cursor = acc;
+                acc += s.count;
             }
         }
         row_ptr.push(acc);
@@ -375,12 +376,13 @@ impl<'s> PressureSolver<'s> {
         let (mine, next, wrap) = (&*mine, &*next, &*wrap);
         let whole = |i: usize| {
             let mut s = mine[i];
-            for part in [next, wrap] {
-                if let Some(o) = part.get(i) {
-                    s.diag += o.diag;
-                    s.known += o.known;
-                    s.touches |= o.touches;
-                }
+            for o in [next.get(i), pairs.wrap_index(i).map(|w| &wrap[w])]
+                .into_iter()
+                .flatten()
+            {
+                s.diag += o.diag;
+                s.known += o.known;
+                s.touches |= o.touches;
             }
             s
         };
