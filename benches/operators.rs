@@ -52,7 +52,7 @@ fn main() {
             let per = |t: f64| t * 1e9 / n as f64;
             println!(
                 "| {n} | {ratio} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
-                pairs.pairs.len() as f64 / n as f64,
+                pairs.len() as f64 / n as f64,
                 per(t_nb),
                 per(t_bin),
                 per(t_lap),

@@ -10,12 +10,12 @@
 //! costs no allocation once the particle count has settled.
 
 use crate::geometry::{Dim, Domain, Vec3};
-use crate::pair_list::PairList;
+use crate::pair_list::{PairKey, PairList};
 
 /// One interacting pair: `i < j`, `dx = x_j − x_i` (minimum image), `r = |dx| < radius`.
-/// 32 bytes: `r` is not stored (a list holds 15 pairs a particle in 2D and is
-/// kept across steps), it is computed where it is needed, the same bits as
-/// the search's own test ([`Pair::r`]).
+/// `r` is not stored, it is computed where it is needed, the same bits as
+/// the search's own test ([`Pair::r`]); a [`PairList`] keeps not even `dx`
+/// (a 12-byte [`PairKey`] a pair, `dx` found again from the positions).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pair {
     pub i: u32,
@@ -274,8 +274,8 @@ impl CellList {
             ends: &mut ends,
         };
         match self.dim {
-            Dim::Two => self.emit_pairs::<2>(out, &mut starts, emit),
-            Dim::Three => self.emit_pairs::<3>(out, &mut starts, emit),
+            Dim::Two => self.emit_pairs::<2, _>(out, &mut starts, emit, &|a, c| self.pair::<2>(a, c)),
+            Dim::Three => self.emit_pairs::<3, _>(out, &mut starts, emit, &|a, c| self.pair::<3>(a, c)),
         }
         Ok(())
     }
@@ -324,11 +324,22 @@ impl CellList {
             lead: lead_slots,
             ends: &mut ends,
         };
+        let (mut keys, mut pos) = out.take_compact();
         match self.dim {
-            Dim::Two => self.emit_pairs::<2>(&mut out.pairs, &mut starts, emit),
-            Dim::Three => self.emit_pairs::<3>(&mut out.pairs, &mut starts, emit),
+            Dim::Two => self.emit_pairs::<2, _>(&mut keys, &mut starts, emit, &|a, c| self.key::<2>(a, c)),
+            Dim::Three => self.emit_pairs::<3, _>(&mut keys, &mut starts, emit, &|a, c| self.key::<3>(a, c)),
         }
         self.lead_of_slot = leading;
+        // The positions the search saw (wrapped into the box), by particle:
+        // each pair's `dx` is found again from them, bit for bit.
+        x.par_iter()
+            .with_min_len(crate::pair_list::MIN_PARTICLES_PER_TASK)
+            .map(|p| {
+                let w = self.wrapped(p);
+                Vec3::new(w[0], w[1], w[2])
+            })
+            .collect_into_vec(&mut pos);
+        out.set_compact(keys, pos, self.length, self.dim.d());
         // Each particle's strip, from the cell it was binned in.
         let mut strip_of = out.take_strip_of();
         strip_of.clear();
@@ -389,7 +400,13 @@ impl CellList {
     /// its place in `out`, so the list is the serial one, bit for bit, with
     /// no copy of it (one buffer per strip, joined after, measured no faster
     /// on two cores: the join copied every pair).
-    fn emit_pairs<const D: usize>(&self, out: &mut Vec<Pair>, starts: &mut Vec<usize>, emit: Emission<'_>) {
+    fn emit_pairs<const D: usize, T: Copy + Send>(
+        &self,
+        out: &mut Vec<T>,
+        starts: &mut Vec<usize>,
+        emit: Emission<'_>,
+        make: &(impl Fn(usize, &Candidate<D>) -> T + Sync),
+    ) {
         use rayon::prelude::*;
         let rows = self.nc[D - 1];
         let Emission { lead, ends } = emit;
@@ -400,7 +417,7 @@ impl CellList {
         };
         if self.strips < 2 {
             match lead {
-                None => self.visit_rows::<D>(0..rows, |a, kept| self.push_pairs(a, kept, out)),
+                None => self.visit_rows::<D>(0..rows, |a, kept| out.extend(kept.iter().map(|c| make(a, c)))),
                 Some(l) => {
                     let mut others = Vec::new();
                     self.visit_rows::<D>(0..rows, |a, kept| {
@@ -410,7 +427,7 @@ impl CellList {
                             } else {
                                 &mut others
                             };
-                            target.push(self.pair(a, c));
+                            target.push(make(a, c));
                         }
                     });
                     ends.push(out.len());
@@ -444,14 +461,14 @@ impl CellList {
                 self.visit_rows::<D>(self.strip_rows(k), |a, kept| match lead {
                     None => {
                         for (slot, c) in chunk[w..w + kept.len()].iter_mut().zip(kept) {
-                            slot.write(self.pair(a, c));
+                            slot.write(make(a, c));
                         }
                         w += kept.len();
                     }
                     Some(l) => {
                         for c in kept {
                             let at = if l[a] && l[c.slot as usize] { &mut w } else { &mut v };
-                            chunk[*at].write(self.pair(a, c));
+                            chunk[*at].write(make(a, c));
                             *at += 1;
                         }
                     }
@@ -466,13 +483,8 @@ impl CellList {
             ends.extend((0..self.strips).map(|k| (if k == 0 { 0 } else { starts[k - 1] }) + counts[k].1));
         }
         // SAFETY: every one of the `total` slots was written just above (each
-        // strip's chunk exactly, asserted), and Pair is Copy.
+        // strip's chunk exactly, asserted), and T is Copy.
         unsafe { out.set_len(total) };
-    }
-
-    /// The pairs of the sorted particle `a` with the candidates it kept.
-    fn push_pairs<const D: usize>(&self, a: usize, kept: &[Candidate<D>], out: &mut Vec<Pair>) {
-        out.extend(kept.iter().map(|c| self.pair(a, c)));
     }
 
     /// The pair of sorted slot `a` and a candidate `c`: original indices `i < j`
@@ -486,6 +498,32 @@ impl CellList {
             j: oa.max(ob),
             dx: Vec3::from_fn(|k, _| if k < D { sign * c.dx[k] } else { 0.0 }),
         }
+    }
+
+    /// The key of the pair of sorted slot `a` and a candidate `c`: the
+    /// periodic image of `c` found from `c.dx` (a shift is 0 or ±L, far
+    /// apart next to round-off), checked to give `c.dx` again, bit for bit.
+    #[inline]
+    fn key<const D: usize>(&self, a: usize, c: &Candidate<D>) -> PairKey {
+        let b = c.slot as usize;
+        let mut image = [0i8; 3];
+        for (k, m) in image.iter_mut().enumerate().take(D) {
+            let (xa, xb, l) = (self.sorted[a * D + k], self.sorted[b * D + k], self.length[k]);
+            let e = c.dx[k] - (xb - xa);
+            *m = if e > 0.5 * l {
+                1
+            } else if e < -0.5 * l {
+                -1
+            } else {
+                0
+            };
+            debug_assert_eq!(
+                (xb - (xa - f64::from(*m) * l)).to_bits(),
+                c.dx[k].to_bits(),
+                "the image shift of a pair"
+            );
+        }
+        PairKey::new(self.order[a], self.order[b], image)
     }
 
     /// Rows (cell coordinates along the last axis) of strip `k`.

@@ -17,6 +17,7 @@
 //! serial loop. Floating-point addition is not associative; this is what
 //! makes a run's bits independent of `--threads`.
 
+use crate::geometry::Vec3;
 use crate::kernels::BATCH;
 use crate::neighbours::Pair;
 use crate::operators::PairCoefficients;
@@ -28,10 +29,129 @@ use std::sync::atomic::{AtomicI32, AtomicU64};
 /// task overhead (about a microsecond) stays below 1 % of the work.
 pub const MIN_PARTICLES_PER_TASK: usize = 1024;
 
+/// A pair as the list keeps it: its particles, and how to find `dx` again
+/// from the positions the search saw, bit for bit (12 bytes; a [`Pair`] is
+/// 32, and a list holds 15 a particle in 2D, 60 in 3D).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PairKey {
+    pub i: u32,
+    pub j: u32,
+    /// Bits `2k, 2k + 1`: the periodic image along axis `k` of the search's
+    /// second particle (0: none, 1: `+L_k`, 2: `−L_k`); bit 7: that
+    /// particle is `i` (the search met `j` first).
+    code: u8,
+}
+
+/// `PairKey::code`: the search met `j` first.
+pub(crate) const FLIPPED: u8 = 0x80;
+
+impl PairKey {
+    /// The key of the pair the search found from particle `a` (met first)
+    /// to `b` at `dx_ab = x_b − (x_a − s)`, `s` the image shift of `b`
+    /// (each component 0 or ±`L_k`) given as `image[k]` ∈ {−1, 0, 1}.
+    pub(crate) fn new(a: u32, b: u32, image: [i8; 3]) -> PairKey {
+        let mut code = if a < b { 0 } else { FLIPPED };
+        for (k, &m) in image.iter().enumerate() {
+            code |= match m {
+                1 => 1,
+                -1 => 2,
+                _ => 0,
+            } << (2 * k);
+        }
+        PairKey {
+            i: a.min(b),
+            j: a.max(b),
+            code,
+        }
+    }
+}
+
+/// The pairs of a list.
+#[derive(Clone, Debug)]
+enum Store {
+    /// As given (tests and serial tools).
+    Explicit(Vec<Pair>),
+    /// As the cell list found them: keys, and the positions it saw (wrapped
+    /// into the box), by particle.
+    Compact {
+        keys: Vec<PairKey>,
+        pos: Vec<Vec3>,
+        lengths: [f64; 3],
+        d: usize,
+    },
+}
+
+impl Default for Store {
+    fn default() -> Store {
+        Store::Explicit(Vec::new())
+    }
+}
+
+impl Store {
+    fn len(&self) -> usize {
+        match self {
+            Store::Explicit(p) => p.len(),
+            Store::Compact { keys, .. } => keys.len(),
+        }
+    }
+
+    /// Pair `x` of the list, `dx` computed as the search did (the same bits).
+    #[inline]
+    fn get(&self, x: usize) -> Pair {
+        match self {
+            Store::Explicit(p) => p[x],
+            Store::Compact { keys, pos, lengths, d } => resolve(&keys[x], pos, lengths, *d),
+        }
+    }
+
+    /// The pairs `range` (at most `BATCH`): the list's own slice, or made in `buf`.
+    #[inline]
+    fn batch<'s>(&'s self, range: Range<usize>, buf: &'s mut [Pair; BATCH]) -> &'s [Pair] {
+        match self {
+            Store::Explicit(p) => &p[range],
+            Store::Compact { keys, pos, lengths, d } => {
+                let n = range.len();
+                for (out, k) in buf.iter_mut().zip(&keys[range]) {
+                    *out = resolve(k, pos, lengths, *d);
+                }
+                &buf[..n]
+            }
+        }
+    }
+}
+
+/// The pair of key `k`: `dx = x_j − x_i` as the search computed it, from
+/// the particle it met first, `dx_ab = x_b − (x_a − s)`, negated when that
+/// was `j` (an exact negation).
+#[inline]
+fn resolve(k: &PairKey, pos: &[Vec3], lengths: &[f64; 3], d: usize) -> Pair {
+    let flipped = k.code & FLIPPED != 0;
+    let (a, b) = if flipped { (k.j, k.i) } else { (k.i, k.j) };
+    let (xa, xb) = (&pos[a as usize], &pos[b as usize]);
+    let mut dx = Vec3::zeros();
+    for c in 0..d {
+        let s = match (k.code >> (2 * c)) & 3 {
+            1 => lengths[c],
+            2 => -lengths[c],
+            _ => 0.0,
+        };
+        let v = xb[c] - (xa[c] - s);
+        dx[c] = if flipped { -v } else { v };
+    }
+    Pair { i: k.i, j: k.j, dx }
+}
+
+/// A zero pair, to fill batch buffers.
+const NO_PAIR: Pair = Pair {
+    i: 0,
+    j: 0,
+    dx: Vec3::new(0.0, 0.0, 0.0),
+};
+
 /// Pairs with the strips they were emitted in.
 #[derive(Clone, Debug, Default)]
 pub struct PairList {
-    pub pairs: Vec<Pair>,
+    store: Store,
     /// Strip `k` holds `pairs[strips[k]..strips[k + 1]]`.
     strips: Vec<usize>,
     /// Strip `k`'s leading part is `pairs[strips[k]..leads[k]]` (empty: the
@@ -136,16 +256,46 @@ impl PairList {
     /// One serial strip of `pairs`: a list for tests and serial tools.
     pub fn new(pairs: Vec<Pair>) -> PairList {
         let mut list = PairList {
-            pairs,
+            store: Store::Explicit(pairs),
             ..PairList::default()
         };
         list.set_strips(&[], Vec::new(), false);
         list
     }
 
+    /// How many pairs.
+    pub fn len(&self) -> usize {
+        self.store.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The key and position buffers of the last compact list (emptied), to
+    /// be refilled by the cell list and passed back to `set_compact`.
+    pub(crate) fn take_compact(&mut self) -> (Vec<PairKey>, Vec<Vec3>) {
+        match std::mem::take(&mut self.store) {
+            Store::Compact { mut keys, pos, .. } => {
+                keys.clear();
+                (keys, pos)
+            }
+            Store::Explicit(_) => (Vec::new(), Vec::new()),
+        }
+    }
+
+    /// The pairs as keys into `pos` (the search's wrapped positions, by
+    /// particle) with the box lengths of its periodic images.
+    pub(crate) fn set_compact(&mut self, keys: Vec<PairKey>, pos: Vec<Vec3>, lengths: [f64; 3], d: usize) {
+        self.store = Store::Compact { keys, pos, lengths, d };
+    }
+
     /// Clears the pairs and everything derived from them.
     pub fn clear(&mut self) {
-        self.pairs.clear();
+        match &mut self.store {
+            Store::Explicit(p) => p.clear(),
+            Store::Compact { keys, .. } => keys.clear(),
+        }
         self.strips.clear();
         self.leads.clear();
         self.strip_of.clear();
@@ -159,14 +309,14 @@ impl PairList {
         self.strips.clear();
         self.strips.push(0);
         self.strips.extend_from_slice(starts);
-        self.strips.push(self.pairs.len());
+        self.strips.push(self.len());
         self.strip_of = strip_of;
         self.wraps = wraps;
         self.leads.clear();
         self.wrap_slot.clear();
         self.wrap_len = 0;
         if self.strips.len() < 3 || self.strip_of.is_empty() {
-            self.strips = vec![0, self.pairs.len()];
+            self.strips = vec![0, self.len()];
             self.strip_of.clear();
             self.wraps = false;
         }
@@ -212,40 +362,18 @@ impl PairList {
         self.leads.extend_from_slice(ends);
     }
 
-    /// Moves the pairs that `drop` accepts out of the leading part of their
-    /// strip, to just after it, in place and on every core: the leading part
-    /// keeps the others in their order, and the whole list holds the same
-    /// pairs (in another order within a strip).
-    pub fn demote(&mut self, drop: impl Fn(&Pair) -> bool + Sync) {
+    /// Moves the pairs `(i, j)` that `drop` accepts out of the leading part
+    /// of their strip, to just after it, in place and on every core: the
+    /// leading part keeps the others in their order, and the whole list holds
+    /// the same pairs (in another order within a strip).
+    pub fn demote(&mut self, drop: impl Fn(u32, u32) -> bool + Sync) {
         if self.leads.is_empty() {
             self.leads = self.strips[1..].to_vec();
         }
-        let mut rest: &mut [Pair] = &mut self.pairs;
-        let mut leads = Vec::with_capacity(self.leads.len());
-        for (k, &end) in self.leads.iter().enumerate() {
-            let (strip, tail) = rest.split_at_mut(self.strips[k + 1] - self.strips[k]);
-            leads.push(&mut strip[..end - self.strips[k]]);
-            rest = tail;
-        }
-        let kept: Vec<usize> = leads
-            .into_par_iter()
-            .with_max_len(1)
-            .map(|lead| {
-                let mut dropped = Vec::new();
-                let mut w = 0;
-                for x in 0..lead.len() {
-                    let p = lead[x];
-                    if drop(&p) {
-                        dropped.push(p);
-                    } else {
-                        lead[w] = p;
-                        w += 1;
-                    }
-                }
-                lead[w..].copy_from_slice(&dropped);
-                w
-            })
-            .collect();
+        let kept = match &mut self.store {
+            Store::Explicit(p) => demote_in(p, &self.strips, &self.leads, |p| drop(p.i, p.j)),
+            Store::Compact { keys, .. } => demote_in(keys, &self.strips, &self.leads, |k| drop(k.i, k.j)),
+        };
         for (k, kept) in kept.into_iter().enumerate() {
             self.leads[k] = self.strips[k] + kept;
         }
@@ -271,6 +399,11 @@ impl PairList {
     #[cfg(test)]
     fn strip_ranges(&self) -> impl Iterator<Item = Range<usize>> + '_ {
         self.strips.windows(2).map(|w| w[0]..w[1])
+    }
+
+    #[cfg(test)]
+    fn pairs_in(&self, range: Range<usize>) -> Vec<Pair> {
+        range.map(|x| self.store.get(x)).collect()
     }
 
     #[cfg(test)]
@@ -319,7 +452,7 @@ impl<'a> PairView<'a> {
         PairIter {
             view: *self,
             strip: 0,
-            inner: [].iter(),
+            inner: 0..0,
         }
     }
 
@@ -332,6 +465,16 @@ impl<'a> PairView<'a> {
 
     pub fn is_empty(&self) -> bool {
         self.len() == 0
+    }
+
+    /// The pairs that `keep` accepts, in list order, found on every core.
+    pub fn par_filter(&self, keep: impl Fn(&Pair) -> bool + Sync + Send) -> Vec<Pair> {
+        let ranges: Vec<Range<usize>> = self.strip_ranges().collect();
+        let store = &self.list.store;
+        ranges
+            .into_par_iter()
+            .flat_map_iter(|r| r.map(|x| store.get(x)).filter(|p| keep(p)).collect::<Vec<_>>())
+            .collect()
     }
 
     fn range(list: &PairList, leading: bool, k: usize) -> Range<usize> {
@@ -496,7 +639,9 @@ impl<'a> PairView<'a> {
         let run = |k: usize, range: Range<usize>| {
             let views = &views;
             let mut values = [0.0; BATCH];
-            for batch in self.list.pairs[range].chunks(BATCH) {
+            let mut buf = [NO_PAIR; BATCH];
+            for start in range.clone().step_by(BATCH) {
+                let batch = self.list.store.batch(start..(start + BATCH).min(range.end), &mut buf);
                 let values = &mut values[..batch.len()];
                 pre(batch, values);
                 for (p, &v) in batch.iter().zip(values.iter()) {
@@ -543,34 +688,70 @@ impl<'a> PairView<'a> {
 pub struct PairIter<'a> {
     view: PairView<'a>,
     strip: usize,
-    inner: std::slice::Iter<'a, Pair>,
+    inner: Range<usize>,
 }
 
-impl<'a> Iterator for PairIter<'a> {
-    type Item = &'a Pair;
+impl Iterator for PairIter<'_> {
+    type Item = Pair;
 
-    fn next(&mut self) -> Option<&'a Pair> {
+    fn next(&mut self) -> Option<Pair> {
         loop {
-            if let Some(p) = self.inner.next() {
-                return Some(p);
+            if let Some(x) = self.inner.next() {
+                return Some(self.view.list.store.get(x));
             }
             let list = self.view.list;
             if self.strip + 1 >= list.strips.len() {
                 return None;
             }
-            self.inner = list.pairs[PairView::range(list, self.view.leading, self.strip)].iter();
+            self.inner = PairView::range(list, self.view.leading, self.strip);
             self.strip += 1;
         }
     }
 }
 
 impl<'a> IntoIterator for PairView<'a> {
-    type Item = &'a Pair;
+    type Item = Pair;
     type IntoIter = PairIter<'a>;
 
     fn into_iter(self) -> PairIter<'a> {
         self.iter()
     }
+}
+
+/// `PairList::demote` on the items of either store: how many each strip's
+/// leading part keeps.
+fn demote_in<T: Copy + Send + Sync>(
+    items: &mut [T],
+    strips: &[usize],
+    leads: &[usize],
+    drop: impl Fn(&T) -> bool + Sync,
+) -> Vec<usize> {
+    let mut rest = items;
+    let mut parts = Vec::with_capacity(leads.len());
+    for (k, &end) in leads.iter().enumerate() {
+        let (strip, tail) = rest.split_at_mut(strips[k + 1] - strips[k]);
+        parts.push(&mut strip[..end - strips[k]]);
+        rest = tail;
+    }
+    parts
+        .into_par_iter()
+        .with_max_len(1)
+        .map(|lead| {
+            let mut dropped = Vec::new();
+            let mut w = 0;
+            for x in 0..lead.len() {
+                let p = lead[x];
+                if drop(&p) {
+                    dropped.push(p);
+                } else {
+                    lead[w] = p;
+                    w += 1;
+                }
+            }
+            lead[w..].copy_from_slice(&dropped);
+            w
+        })
+        .collect()
 }
 
 /// The `pre` of a weighted loop: `c`'s `which` at a batch of pairs.
@@ -591,12 +772,12 @@ fn nonzero<T>(f: impl Fn(&Pair, f64, &mut T, &mut T) + Sync) -> impl Fn(&Pair, f
 /// room cut into one chunk a strip, to be written on every core (then
 /// `set_len` to the total); `starts` gets the first pair of each strip after
 /// the first. The list grows to what it holds and 1/32 more, not to the next
-/// power of two: a pair is 32 bytes and lists are kept across steps.
-pub(crate) fn strip_chunks<'a>(
-    list: &'a mut Vec<Pair>,
+/// power of two: lists are long and kept across steps.
+pub(crate) fn strip_chunks<'a, T>(
+    list: &'a mut Vec<T>,
     counts: &[usize],
     starts: &mut Vec<usize>,
-) -> Vec<&'a mut [std::mem::MaybeUninit<Pair>]> {
+) -> Vec<&'a mut [std::mem::MaybeUninit<T>]> {
     let total: usize = counts.iter().sum();
     list.clear();
     if total > list.capacity() {
@@ -685,7 +866,7 @@ mod tests {
             );
             let mut wraps = 0;
             for (k, range) in list.strip_ranges().enumerate() {
-                for p in &list.pairs[range] {
+                for p in &list.pairs_in(range) {
                     for i in [p.i as usize, p.j as usize] {
                         wraps += usize::from(list.target(k, i) == Target::Wrap);
                     }
@@ -697,6 +878,41 @@ mod tests {
                 periodic[dim.d() - 1],
                 "{dim:?} {periodic:?}: {wraps} wrapped"
             );
+        }
+    }
+
+    /// A list keeps 12-byte keys and finds each pair's `dx` again from the
+    /// positions: the very pairs of the search, bit for bit, in its order,
+    /// across periodic seams too (2D and 3D, periodic or walled).
+    #[test]
+    fn the_kept_keys_give_the_search_s_own_pairs_bit_for_bit() {
+        assert_eq!(std::mem::size_of::<PairKey>(), 12);
+        for (dim, periodic, n, r) in [
+            (Dim::Two, [true, true, false], 20_000, 0.031),
+            (Dim::Two, [false, true, false], 5_000, 0.09),
+            (Dim::Three, [true, true, true], 20_000, 0.08),
+            (Dim::Three, [false, false, false], 20_000, 0.08),
+        ] {
+            let (domain, mut x) = random_set(dim, periodic, n, 8);
+            // Some particles just outside a periodic box: wrapped by the search.
+            for p in x.iter_mut().step_by(97) {
+                for k in 0..dim.d() {
+                    if periodic[k] {
+                        p[k] += if p[k] > 0.5 { 1e-3 } else { -1e-3 };
+                    }
+                }
+            }
+            let mut cells = CellList::new(&domain, r).unwrap();
+            let mut explicit = Vec::new();
+            cells.pairs(&x, &mut explicit).unwrap();
+            let mut list = PairList::default();
+            cells.pair_list(&x, &mut list).unwrap();
+            let got: Vec<Pair> = list.all().iter().collect();
+            assert_eq!(got.len(), explicit.len(), "{dim:?} {periodic:?}");
+            let bits = |p: &Pair| (p.i, p.j, p.dx.map(f64::to_bits));
+            for (a, b) in got.iter().zip(&explicit) {
+                assert_eq!(bits(a), bits(b), "{dim:?} {periodic:?}");
+            }
         }
     }
 
@@ -719,25 +935,25 @@ mod tests {
             cells.pair_list(&x, &mut plain).unwrap();
             cells.pair_list_leading(&x, &mut split, lead).unwrap();
             let both = |p: &Pair| lead(p.i as usize) && lead(p.j as usize);
-            let want: Vec<Pair> = plain.pairs.iter().copied().filter(both).collect();
-            let got: Vec<Pair> = split.leading().iter().copied().collect();
+            let want: Vec<Pair> = plain.all().iter().filter(both).collect();
+            let got: Vec<Pair> = split.leading().iter().collect();
             assert_eq!(got, want, "{dim:?}: the leading pairs");
             assert_eq!(split.strip_count(), plain.strip_count());
             let key = |p: &Pair| (p.i, p.j);
             for (a, b) in plain.strip_ranges().zip(split.strip_ranges()) {
-                let mut a: Vec<_> = plain.pairs[a].iter().map(key).collect();
-                let mut b: Vec<_> = split.pairs[b].iter().map(key).collect();
+                let mut a: Vec<_> = plain.pairs_in(a).iter().map(key).collect();
+                let mut b: Vec<_> = split.pairs_in(b).iter().map(key).collect();
                 a.sort_unstable();
                 b.sort_unstable();
                 assert_eq!(a, b, "{dim:?}: a strip's pairs");
             }
-            let total = split.pairs.len();
-            let drop = |p: &Pair| p.i % 5 == 0;
+            let total = split.len();
+            let drop = |i: u32, _: u32| i % 5 == 0;
             split.demote(drop);
-            let want: Vec<Pair> = want.into_iter().filter(|p| !drop(p)).collect();
-            let got: Vec<Pair> = split.leading().iter().copied().collect();
+            let want: Vec<Pair> = want.into_iter().filter(|p| !drop(p.i, p.j)).collect();
+            let got: Vec<Pair> = split.leading().iter().collect();
             assert_eq!(got, want, "{dim:?}: the leading pairs after demote");
-            assert_eq!(split.pairs.len(), total);
+            assert_eq!(split.len(), total);
             assert_eq!(split.all().len(), total);
         }
     }
@@ -775,7 +991,7 @@ mod tests {
         // And it is the sum: against a serial loop, within the round-off of
         // a reordered sum of k terms, k ε Σ|terms|.
         let (mut serial, mut size, mut k) = (vec![0.0; x.len()], vec![0.0; x.len()], vec![0.0; x.len()]);
-        for p in &list.pairs {
+        for p in &list.all().iter().collect::<Vec<_>>() {
             let (i, j) = (p.i as usize, p.j as usize);
             serial[i] += term(p);
             serial[j] -= 0.5 * term(p);

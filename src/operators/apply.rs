@@ -237,7 +237,7 @@ mod tests {
         laplacian(pairs.all(), &phi, &ops, &mut want);
         // Row i of the matrix: L_ij off the diagonal, −Σ_j L_ij on it.
         let mut got = vec![0.0; x.len()];
-        for (p, lij, lji) in laplacian_entries(&pairs.pairs, &ops) {
+        for (p, lij, lji) in laplacian_entries(&pairs.all().iter().collect::<Vec<_>>(), &ops) {
             let (i, j) = (p.i as usize, p.j as usize);
             got[i] += lij * phi[j] - lij * phi[i];
             got[j] += lji * phi[i] - lji * phi[j];
@@ -267,7 +267,7 @@ mod tests {
         gradient_pmin(pairs.all(), &lin, &ops, &mut scratch, &mut g);
         assert!((g[c] - a).norm() < 1e-12, "{:?}", g[c]);
         // φ_j − φ̂_i ≥ 0 on every pair: each term pushes i away from j.
-        for p in &pairs.pairs {
+        for p in pairs.all() {
             let (i, j) = (p.i as usize, p.j as usize);
             assert!(lin[j] >= scratch[i] && lin[i] >= scratch[j]);
         }
@@ -303,7 +303,7 @@ mod tests {
         assert!(total.norm() < 1e-13 * scale, "{total:?}");
         // Each pair term is (φ_i − φ̂_i) + (φ_j − φ̂_j) ≥ 0.
         assert!(pairs
-            .pairs
+            .all()
             .iter()
             .all(|p| phi[p.i as usize] >= pmin[p.i as usize] && phi[p.j as usize] >= pmin[p.j as usize]));
     }

@@ -13,7 +13,7 @@
 
 use super::pair_coefficients::PairCoefficients;
 use crate::geometry::Vec3;
-use crate::neighbours::Pair;
+use crate::pair_list::PairView;
 use nalgebra::{SMatrix, SVector};
 
 type V5 = SVector<f64, 5>;
@@ -31,15 +31,11 @@ fn basis(dx: &Vec3, inv_re: f64) -> V5 {
 /// Where `M_i` is singular or ill-conditioned (reciprocal condition below
 /// 1e-8, e.g. at a free surface), `R_i` is `None` and the caller keeps a
 /// first-order operator.
-pub fn lsmps_rows<'p, C: PairCoefficients + ?Sized>(
-    pairs: impl IntoIterator<Item = &'p Pair>,
-    c: &C,
-    out: &mut [Option<GradientRows>],
-) {
+pub fn lsmps_rows<C: PairCoefficients + ?Sized>(pairs: PairView<'_>, c: &C, out: &mut [Option<GradientRows>]) {
     let re = c.grad_radius();
     let inv_re = 1.0 / re;
     let mut m = vec![SMatrix::<f64, 5, 5>::zeros(); out.len()];
-    for p in pairs {
+    for p in pairs.iter() {
         let g = c.grad_radial(p.r());
         if g == 0.0 {
             continue;
@@ -69,8 +65,8 @@ pub fn lsmps_rows<'p, C: PairCoefficients + ?Sized>(
 
 /// `∇φ` with LSMPS where `rows[i]` exists; `fallback[i]` (a first-order
 /// gradient already computed) elsewhere.
-pub fn lsmps_gradient<'p, C: PairCoefficients + ?Sized>(
-    pairs: impl IntoIterator<Item = &'p Pair> + Copy,
+pub fn lsmps_gradient<C: PairCoefficients + ?Sized>(
+    pairs: PairView<'_>,
     phi: &[f64],
     c: &C,
     rows: &[Option<GradientRows>],
@@ -87,8 +83,8 @@ pub fn lsmps_gradient<'p, C: PairCoefficients + ?Sized>(
 }
 
 /// `∇²φ` with LSMPS where `rows[i]` exists (else `out[i]` is kept).
-pub fn lsmps_laplacian<'p, C: PairCoefficients + ?Sized>(
-    pairs: impl IntoIterator<Item = &'p Pair> + Copy,
+pub fn lsmps_laplacian<C: PairCoefficients + ?Sized>(
+    pairs: PairView<'_>,
     phi: &[f64],
     c: &C,
     rows: &[Option<GradientRows>],
@@ -104,15 +100,10 @@ pub fn lsmps_laplacian<'p, C: PairCoefficients + ?Sized>(
 }
 
 /// `Σ_j ω_ij (φ_j − φ_i) p_ij` for every particle, `φ` read through `phi(k)`.
-fn accumulate<'p, C: PairCoefficients + ?Sized>(
-    pairs: impl IntoIterator<Item = &'p Pair>,
-    phi: impl Fn(usize) -> f64,
-    c: &C,
-    acc: &mut [V5],
-) {
+fn accumulate<C: PairCoefficients + ?Sized>(pairs: PairView<'_>, phi: impl Fn(usize) -> f64, c: &C, acc: &mut [V5]) {
     let inv_re = 1.0 / c.grad_radius();
     acc.fill(V5::zeros());
-    for p in pairs {
+    for p in pairs.iter() {
         let g = c.grad_radial(p.r());
         if g == 0.0 {
             continue;
@@ -126,8 +117,8 @@ fn accumulate<'p, C: PairCoefficients + ?Sized>(
 }
 
 /// `∇·u = ∂u/∂x + ∂v/∂y` with LSMPS where `rows[i]` exists (else `out[i]` is kept).
-pub fn lsmps_divergence<'p, C: PairCoefficients + ?Sized>(
-    pairs: impl IntoIterator<Item = &'p Pair> + Copy,
+pub fn lsmps_divergence<C: PairCoefficients + ?Sized>(
+    pairs: PairView<'_>,
     u: &[Vec3],
     c: &C,
     rows: &[Option<GradientRows>],
@@ -168,15 +159,17 @@ mod tests {
             .collect();
         let div = |p: &Vec3| 2.0 * p.x + p.x - 2.0 * p.y;
         let mut rows = vec![None; x.len()];
-        lsmps_rows(&pairs, &ops, &mut rows);
+        let list = crate::pair_list::PairList::new(pairs);
+        let pairs = list.all();
+        lsmps_rows(pairs, &ops, &mut rows);
         let mut acc = vec![V5::zeros(); x.len()];
         let mut g = vec![Vec3::zeros(); x.len()];
-        lsmps_gradient(&pairs, &phi, &ops, &rows, &mut acc, &mut g);
+        lsmps_gradient(pairs, &phi, &ops, &rows, &mut acc, &mut g);
         let mut lap = vec![0.0; x.len()];
-        lsmps_laplacian(&pairs, &phi, &ops, &rows, &mut acc, &mut lap);
+        lsmps_laplacian(pairs, &phi, &ops, &rows, &mut acc, &mut lap);
         let mut acc2 = vec![(V5::zeros(), V5::zeros()); x.len()];
         let mut d = vec![0.0; x.len()];
-        lsmps_divergence(&pairs, &u, &ops, &rows, &mut acc2, &mut d);
+        lsmps_divergence(pairs, &u, &ops, &rows, &mut acc2, &mut d);
         let interior = |p: &Vec3| (0..2).all(|k| p[k] > 4.0 * l0 && p[k] < 1.0 - 4.0 * l0);
         let (mut eg, mut ed, mut el, mut k) = (0.0f64, 0.0f64, 0.0f64, 0);
         for i in (0..x.len()).filter(|&i| interior(&x[i])) {

@@ -163,7 +163,7 @@ impl Discretisation {
     }
 
     /// The time derivative of the density ratio for velocities `u`, `(1/n0) Dn/Dt`.
-    pub fn density_rate(&self, pairs: &[Pair], u: &[Vec3], out: &mut [f64]) {
+    pub fn density_rate(&self, pairs: PairView<'_>, u: &[Vec3], out: &mut [f64]) {
         self.density.rate(pairs, u, out);
     }
 }
@@ -192,7 +192,7 @@ impl DensitySum {
 
     /// `(1/n0) Dn_i/Dt = (1/n0) Σ_j w'(r_ij) (x_j − x_i)·(u_j − u_i)/r_ij`: the
     /// rate of the density ratio, from the weight's gradient (Khayyer & Gotoh 2009).
-    fn rate(&self, pairs: &[Pair], u: &[Vec3], out: &mut [f64]) {
+    fn rate(&self, pairs: PairView<'_>, u: &[Vec3], out: &mut [f64]) {
         out.fill(0.0);
         let (radius, scale, dw): (f64, f64, &dyn Fn(f64) -> f64) = match self {
             DensitySum::Weight { weight, re, n0, .. } => (*re, 1.0 / (re * n0), &|q| weight.dw(q)),
@@ -357,7 +357,8 @@ mod tests {
             let pairs = pairs_of(&x, r);
             let vel: Vec<Vec3> = x.iter().map(u).collect();
             let mut rate = vec![0.0; x.len()];
-            disc.density_rate(&pairs, &vel, &mut rate);
+            let list = PairList::new(pairs.clone());
+            disc.density_rate(list.all(), &vel, &mut rate);
             let eps = 1e-6;
             let ratio_at = |e: f64| {
                 let moved: Vec<Vec3> = x.iter().zip(&vel).map(|(p, v)| p + e * v).collect();
@@ -381,7 +382,7 @@ mod tests {
             );
             // Compression raises n: a converging flow has a positive rate.
             let squeeze: Vec<Vec3> = x.iter().map(|p| -(p - Vec3::new(1.0, 1.0, 0.0))).collect();
-            disc.density_rate(&pairs, &squeeze, &mut rate);
+            disc.density_rate(list.all(), &squeeze, &mut rate);
             assert!(rate[centre] > 0.0);
         }
     }

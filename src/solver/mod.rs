@@ -522,7 +522,7 @@ impl<'s> Projection<'s> {
         if let Some(c) = &self.scene.collision {
             self.runs.collisions += 1;
             stages::collisions(
-                &self.pairs.pairs,
+                self.pairs.all(),
                 (&state.id, &state.kind),
                 &mut state.u,
                 c.distance * self.l0,
@@ -554,7 +554,7 @@ impl<'s> Projection<'s> {
             // the pressure when gravity is in it: `Π = P − ρ g·x` is not 0 there.
             let (fs, kind) = (&state.free_surface, &state.kind);
             let dry = |i: u32| kind[i as usize] != Kind::Fluid && fs[i as usize];
-            self.pairs.demote(|p| dry(p.i) || dry(p.j));
+            self.pairs.demote(|i, j| dry(i) || dry(j));
         }
         self.times.free_surface += t.elapsed().as_secs_f64();
 
@@ -584,7 +584,7 @@ impl<'s> Projection<'s> {
             }
         }
         if matches!(pc.source, Source::Hs | Source::Ecs) {
-            self.disc.density_rate(&self.pairs.pairs, &state.u, &mut self.rate);
+            self.disc.density_rate(self.pairs.all(), &state.u, &mut self.rate);
         }
         if pc.source == Source::KondoKoshizuka {
             // n^n/n0 of the last step (the start has none: its own n*).
@@ -862,7 +862,7 @@ impl<'s> Projection<'s> {
             ppe,
             wall_crossings,
             inside_wall,
-            pairs: self.pairs.pairs.len(),
+            pairs: self.pairs.len(),
         })
     }
 
@@ -872,7 +872,7 @@ impl<'s> Projection<'s> {
         let (n, d, nu) = (state.len(), self.domain.dim.d(), self.scene.fluid.viscosity);
         if let Some(imp) = self.implicit.as_mut() {
             let s = imp.solve(
-                &self.pairs.pairs,
+                self.pairs.all(),
                 self.disc.ops.as_ref(),
                 &state.kind,
                 d,

@@ -5,10 +5,9 @@
 use crate::geometry::{Domain, Vec3};
 use crate::neighbours::Pair;
 use crate::operators::{self, Factors, PairCoefficients};
-use crate::pair_list::{par_for_each, PairView, Radial, MIN_PARTICLES_PER_TASK};
+use crate::pair_list::{par_for_each, PairView, Radial};
 use crate::particles::Kind;
 use crate::scene::{Pressure, Source};
-use rayon::prelude::*;
 
 /// What the PPE sources read, per particle: `⟨∇·u*⟩`, `n*/n0`, `n^n/n0` (the
 /// last step's) and `(1/n0) Dn*/Dt`; the sources that do not need a field
@@ -274,18 +273,14 @@ pub fn enforce_solid(
 /// changes the velocities the next one sees), so the result does not depend
 /// on how particles are numbered or divided among ranks.
 /// Returns how many pairs collided.
-pub fn collisions(pairs: &[Pair], (id, kind): (&[u32], &[Kind]), u: &mut [Vec3], distance: f64, e: f64) -> usize {
+pub fn collisions(pairs: PairView<'_>, (id, kind): (&[u32], &[Kind]), u: &mut [Vec3], distance: f64, e: f64) -> usize {
     let key = |p: &Pair| {
         let (a, b) = (id[p.i as usize], id[p.j as usize]);
         (a.min(b), a.max(b))
     };
     // Every pair read, few kept: on every core (the order of `close` does not
     // matter, it is sorted by the ids next).
-    let mut close: Vec<&Pair> = pairs
-        .par_iter()
-        .with_min_len(4 * MIN_PARTICLES_PER_TASK)
-        .filter(|p| p.r() < distance && p.r() > 0.0)
-        .collect();
+    let mut close: Vec<Pair> = pairs.par_filter(|p| p.r() < distance && p.r() > 0.0);
     close.sort_unstable_by_key(|p| key(p));
     let mut count = 0;
     for p in close {

@@ -12,8 +12,8 @@
 //! 2D (`cases/reference/explicit_viscosity_limit_C.csv`; a test checks them).
 
 use crate::geometry::{Dim, Vec3};
-use crate::neighbours::Pair;
 use crate::operators::PairCoefficients;
+use crate::pair_list::PairView;
 use crate::particles::Kind;
 use crate::petsc::{Ksp, KspConfig, Matrix, Session, SolveStats};
 use anyhow::{Context, Result};
@@ -117,7 +117,7 @@ impl<'s> ImplicitViscous<'s> {
     /// (iterations summed over the components).
     pub fn solve<C: PairCoefficients + ?Sized>(
         &mut self,
-        pairs: &[Pair],
+        pairs: PairView<'_>,
         ops: &C,
         kind: &[Kind],
         dim: usize,
@@ -145,7 +145,7 @@ impl<'s> ImplicitViscous<'s> {
         // Wall contributions to the right-hand side, per owned row and component.
         let mut known = vec![Vec3::zeros(); local];
         let mut diag = vec![1.0; local];
-        for p in pairs {
+        for p in pairs.iter() {
             let (i, j) = (p.i as usize, p.j as usize);
             let l = ops.lap_radial(p.r());
             if l == 0.0 {
