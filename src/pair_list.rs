@@ -76,7 +76,8 @@ enum Store {
     Compact {
         keys: Vec<PairKey>,
         pos: Vec<Vec3>,
-        lengths: [f64; 3],
+        /// The image shift of each `code & 63` (a table: no branch a pair).
+        shifts: Vec<[f64; 3]>,
         d: usize,
     },
 }
@@ -100,7 +101,10 @@ impl Store {
     fn get(&self, x: usize) -> Pair {
         match self {
             Store::Explicit(p) => p[x],
-            Store::Compact { keys, pos, lengths, d } => resolve(&keys[x], pos, lengths, *d),
+            Store::Compact { keys, pos, shifts, d } => match d {
+                2 => resolve::<2>(&keys[x], pos, shifts),
+                _ => resolve::<3>(&keys[x], pos, shifts),
+            },
         }
     }
 
@@ -109,10 +113,12 @@ impl Store {
     fn batch<'s>(&'s self, range: Range<usize>, buf: &'s mut [Pair; BATCH]) -> &'s [Pair] {
         match self {
             Store::Explicit(p) => &p[range],
-            Store::Compact { keys, pos, lengths, d } => {
+            Store::Compact { keys, pos, shifts, d } => {
                 let n = range.len();
-                for (out, k) in buf.iter_mut().zip(&keys[range]) {
-                    *out = resolve(k, pos, lengths, *d);
+                let keys = &keys[range];
+                match d {
+                    2 => fill::<2>(keys, pos, shifts, buf),
+                    _ => fill::<3>(keys, pos, shifts, buf),
                 }
                 &buf[..n]
             }
@@ -123,22 +129,38 @@ impl Store {
 /// The pair of key `k`: `dx = x_j − x_i` as the search computed it, from
 /// the particle it met first, `dx_ab = x_b − (x_a − s)`, negated when that
 /// was `j` (an exact negation).
-#[inline]
-fn resolve(k: &PairKey, pos: &[Vec3], lengths: &[f64; 3], d: usize) -> Pair {
+#[inline(always)]
+fn resolve<const D: usize>(k: &PairKey, pos: &[Vec3], shifts: &[[f64; 3]]) -> Pair {
     let flipped = k.code & FLIPPED != 0;
     let (a, b) = if flipped { (k.j, k.i) } else { (k.i, k.j) };
-    let (xa, xb) = (&pos[a as usize], &pos[b as usize]);
+    // × ±1 is exact: the negation of the search's `dx`, bit for bit.
+    let sign = if flipped { -1.0 } else { 1.0 };
+    let (xa, xb, s) = (&pos[a as usize], &pos[b as usize], &shifts[(k.code & 63) as usize]);
     let mut dx = Vec3::zeros();
-    for c in 0..d {
-        let s = match (k.code >> (2 * c)) & 3 {
-            1 => lengths[c],
-            2 => -lengths[c],
-            _ => 0.0,
-        };
-        let v = xb[c] - (xa[c] - s);
-        dx[c] = if flipped { -v } else { v };
+    for c in 0..D {
+        dx[c] = sign * (xb[c] - (xa[c] - s[c]));
     }
     Pair { i: k.i, j: k.j, dx }
+}
+
+/// `resolve` for a batch of keys into `buf`.
+fn fill<const D: usize>(keys: &[PairKey], pos: &[Vec3], shifts: &[[f64; 3]], buf: &mut [Pair; BATCH]) {
+    for (out, k) in buf.iter_mut().zip(keys) {
+        *out = resolve::<D>(k, pos, shifts);
+    }
+}
+
+/// The image shift of every `PairKey::code & 63`, for box lengths `lengths`.
+fn shift_table(lengths: &[f64; 3]) -> Vec<[f64; 3]> {
+    (0..64u8)
+        .map(|code| {
+            std::array::from_fn(|c| match (code >> (2 * c)) & 3 {
+                1 => lengths[c],
+                2 => -lengths[c],
+                _ => 0.0,
+            })
+        })
+        .collect()
 }
 
 /// A zero pair, to fill batch buffers.
@@ -287,7 +309,12 @@ impl PairList {
     /// The pairs as keys into `pos` (the search's wrapped positions, by
     /// particle) with the box lengths of its periodic images.
     pub(crate) fn set_compact(&mut self, keys: Vec<PairKey>, pos: Vec<Vec3>, lengths: [f64; 3], d: usize) {
-        self.store = Store::Compact { keys, pos, lengths, d };
+        self.store = Store::Compact {
+            keys,
+            pos,
+            shifts: shift_table(&lengths),
+            d,
+        };
     }
 
     /// Clears the pairs and everything derived from them.
