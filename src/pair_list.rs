@@ -108,6 +108,22 @@ impl Store {
         }
     }
 
+    /// The pairs `range` (at most `BATCH`) with `dx` zero, for loops that
+    /// read only `i, j`.
+    #[inline]
+    fn keys<'s>(&'s self, range: Range<usize>, buf: &'s mut [Pair; BATCH]) -> &'s [Pair] {
+        match self {
+            Store::Explicit(p) => &p[range],
+            Store::Compact { keys, .. } => {
+                let n = range.len();
+                for (out, k) in buf.iter_mut().zip(&keys[range]) {
+                    (out.i, out.j) = (k.i, k.j);
+                }
+                &buf[..n]
+            }
+        }
+    }
+
     /// The pairs `range` (at most `BATCH`): the list's own slice, or made in `buf`.
     #[inline]
     fn batch<'s>(&'s self, range: Range<usize>, buf: &'s mut [Pair; BATCH]) -> &'s [Pair] {
@@ -638,11 +654,35 @@ impl<'a> PairView<'a> {
         self.split_loop(out, spills, |_, _| {}, |p, _, a, b| f(p, a, b));
     }
 
+    /// As `for_each_pair_split`, for a loop that reads only the particles
+    /// `i, j` of each pair: `dx` is not found again (it costs two position
+    /// reads a pair).
+    pub fn for_each_key_split<T: Send>(
+        &self,
+        out: &mut [T],
+        spills: [&mut [T]; 2],
+        f: impl Fn(u32, u32, &mut T, &mut T) + Sync,
+    ) {
+        self.split_loop_as(false, out, spills, |_, _| {}, |p, _, a, b| f(p.i, p.j, a, b));
+    }
+
     /// The loop under every other: each strip's pairs in order, a batch of
     /// at most `BATCH` at a time, `pre` filling a number per pair of the
     /// batch, then `f` per pair.
     fn split_loop<T: Send>(
         &self,
+        out: &mut [T],
+        spills: [&mut [T]; 2],
+        pre: impl Fn(&[Pair], &mut [f64]) + Sync,
+        f: impl Fn(&Pair, f64, &mut T, &mut T) + Sync,
+    ) {
+        self.split_loop_as(true, out, spills, pre, f);
+    }
+
+    /// `split_loop`, the pairs' `dx` zero unless `with_dx`.
+    fn split_loop_as<T: Send>(
+        &self,
+        with_dx: bool,
         out: &mut [T],
         spills: [&mut [T]; 2],
         pre: impl Fn(&[Pair], &mut [f64]) + Sync,
@@ -668,7 +708,12 @@ impl<'a> PairView<'a> {
             let mut values = [0.0; BATCH];
             let mut buf = [NO_PAIR; BATCH];
             for start in range.clone().step_by(BATCH) {
-                let batch = self.list.store.batch(start..(start + BATCH).min(range.end), &mut buf);
+                let range = start..(start + BATCH).min(range.end);
+                let batch = if with_dx {
+                    self.list.store.batch(range, &mut buf)
+                } else {
+                    self.list.store.keys(range, &mut buf)
+                };
                 let values = &mut values[..batch.len()];
                 pre(batch, values);
                 for (p, &v) in batch.iter().zip(values.iter()) {

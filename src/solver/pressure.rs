@@ -254,8 +254,8 @@ impl<'s> PressureSolver<'s> {
             v.resize(len, RowSums::default());
         }
         // Entries per row, and whether any pair joins an unknown and a known value.
-        pairs.for_each_pair_split(mine, [next, wrap], |p, si: &mut RowSums, sj| {
-            let (ri, rj) = (row_of[p.i as usize], row_of[p.j as usize]);
+        pairs.for_each_key_split(mine, [next, wrap], |i, j, si: &mut RowSums, sj| {
+            let (ri, rj) = (row_of[i as usize], row_of[j as usize]);
             if ri >= 0 && rj >= 0 {
                 si.count += 1;
                 sj.count += 1;
