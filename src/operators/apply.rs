@@ -61,36 +61,34 @@ pub fn vector_laplacian<C: PairCoefficients + ?Sized>(list: PairView<'_>, u: &[V
 }
 
 /// `(δr_i · ∇) u` at each particle in one pass over the pairs: `out[i][k] =
-/// δr_i · ⟨∇u_k⟩_i` with the plain gradient, component `k` of the velocity
-/// gradient summed as [`gradient`] of `u[·][k]` sums it. `grad` is scratch.
+/// δr_i · ⟨∇u_k⟩_i` with the plain gradient, each pair's term contracted
+/// with `δr_i` (and `δr_j`) as it comes, so that no gradient tensor is kept
+/// (72 bytes a particle, and as much again in a spill); components `≥ dim`
+/// are zero.
 pub fn directional_derivative<C: PairCoefficients + ?Sized>(
     list: PairView<'_>,
     u: &[Vec3],
     dr: &[Vec3],
     dim: usize,
     c: &C,
-    grad: &mut [[Vec3; 3]],
     out: &mut [Vec3],
 ) {
-    par_for_each(grad, |_, g| *g = [Vec3::zeros(); 3]);
-    let add = |o: &mut [Vec3; 3], s: [Vec3; 3]| o.iter_mut().zip(s).for_each(|(a, b)| *a += b);
+    par_for_each(out, |_, o| *o = Vec3::zeros());
     let s = Factors::of(c);
-    list.for_each_weighted_pair((c, Radial::Grad), grad, ([Vec3::zeros(); 3], add), |p, g, gi, gj| {
-        let du = u[p.j as usize] - u[p.i as usize];
-        let (fi, fj) = (s.get(p.i as usize), s.get(p.j as usize));
-        for k in 0..dim {
-            let t = p.dx * du[k] * g;
-            gi[k] += t * fj;
-            gj[k] += t * fi;
-        }
+    list.for_each_weighted_pair((c, Radial::Grad), out, adding(), |p, g, oi, oj| {
+        let (i, j) = (p.i as usize, p.j as usize);
+        let du = u[j] - u[i];
+        // G_ij (x_j − x_i)(u_j − u_i)ᵀ is the same for i and j (both differences flip).
+        *oi += (g * s.get(j) * p.dx.dot(&dr[i])) * du;
+        *oj += (g * s.get(i) * p.dx.dot(&dr[j])) * du;
     });
-    par_for_each(out, |i, o| {
-        let mut v = Vec3::zeros();
-        for k in 0..dim {
-            v[k] = grad[i][k].dot(&dr[i]);
-        }
-        *o = v;
-    });
+    if dim < 3 {
+        par_for_each(out, |_, o| {
+            for k in dim..3 {
+                o[k] = 0.0;
+            }
+        });
+    }
 }
 
 /// Koshizuka & Oka's (1996) gradient with `φ_j − φ̂_i`, where `φ̂_i` is the
@@ -227,6 +225,59 @@ mod tests {
         let mut l = vec![0.0; x.len()];
         laplacian(pairs.all(), &psi, &ops, &mut l);
         assert!((l[c] - 4.0).abs() < 1e-12 * 4.0, "{}", l[c]);
+    }
+
+    /// `(δr_i · ∇) u` in one pass is `δr_i · ⟨∇u_k⟩_i` of the plain gradient,
+    /// contracted per pair instead of after the sum: the same to the
+    /// round-off of a sum of k terms, k ε Σ|terms| (a smooth field on a
+    /// lattice with particle-dependent shifts).
+    #[test]
+    fn the_directional_derivative_is_the_shift_dotted_with_the_gradient() {
+        let (x, pairs, ops, _) = lattice(9, 2.1);
+        let u: Vec<Vec3> = x
+            .iter()
+            .map(|p| Vec3::new((2.0 * p.x).sin() + p.y, p.x * p.y - 0.3 * p.y, 0.0))
+            .collect();
+        let dr: Vec<Vec3> = (0..x.len())
+            .map(|i| {
+                Vec3::new(
+                    0.01 * ((i * 7 % 5) as f64 - 2.0),
+                    0.013 * ((i * 3 % 4) as f64 - 1.5),
+                    0.0,
+                )
+            })
+            .collect();
+        let mut got = vec![Vec3::zeros(); x.len()];
+        directional_derivative(pairs.all(), &u, &dr, 2, &ops, &mut got);
+        let mut grad = [vec![Vec3::zeros(); x.len()], vec![Vec3::zeros(); x.len()]];
+        for (k, g) in grad.iter_mut().enumerate() {
+            let uk: Vec<f64> = u.iter().map(|v| v[k]).collect();
+            gradient(pairs.all(), &uk, &ops, g);
+        }
+        // Σ_j |G_ij (u_j − u_i)_k| |x_j − x_i| |δr_i| bounds every term's size.
+        let mut size = vec![0.0f64; x.len()];
+        let mut terms = vec![0.0f64; x.len()];
+        for p in pairs.all() {
+            let (i, j) = (p.i as usize, p.j as usize);
+            let g = ops.grad_radial(p.r()).abs();
+            let du = (u[j] - u[i]).abs().max();
+            size[i] += g * du * p.r() * dr[i].norm() * ops.factor(j);
+            size[j] += g * du * p.r() * dr[j].norm() * ops.factor(i);
+            terms[i] += 1.0;
+            terms[j] += 1.0;
+        }
+        for i in 0..x.len() {
+            for k in 0..2 {
+                let want = grad[k][i].dot(&dr[i]);
+                let bound = 4.0 * terms[i] * f64::EPSILON * size[i];
+                assert!(
+                    (got[i][k] - want).abs() <= bound,
+                    "{i} {k}: {} vs {want} (bound {bound:e})",
+                    got[i][k]
+                );
+            }
+            assert_eq!(got[i].z, 0.0);
+        }
     }
 
     #[test]

@@ -175,9 +175,8 @@ pub struct Projection<'s> {
     grad: Vec<Vec3>,
     shift: Vec<Vec3>,
     scratch: Vec<Vec3>,
-    /// `(∇C, near the surface)` of shifting, `∇u` rows of its velocity correction.
+    /// `(∇C, near the surface)` of shifting.
     shift_scratch: Vec<(Vec3, bool)>,
-    velocity_gradient: Vec<[Vec3; 3]>,
     pmin: Vec<f64>,
     /// `M_i⁻¹` of the renormalised operators, where the scene asks for them.
     corr: Vec<Matrix3<f64>>,
@@ -304,7 +303,6 @@ impl<'s> Projection<'s> {
             shift: Vec::new(),
             scratch: Vec::new(),
             shift_scratch: Vec::new(),
-            velocity_gradient: Vec::new(),
             pmin: Vec::new(),
             corr: Vec::new(),
             tensor: Vec::new(),
@@ -357,7 +355,6 @@ impl<'s> Projection<'s> {
         self.unknown.resize(n, false);
         if self.stages.shifting {
             self.shift_scratch.resize(n, (Vec3::zeros(), false));
-            self.velocity_gradient.resize(n, [Vec3::zeros(); 3]);
         }
         if self.stages.correction {
             self.corr.resize(n, Matrix3::identity());
@@ -809,14 +806,7 @@ impl<'s> Projection<'s> {
             } else {
                 &self.shift
             };
-            stages::shift_velocity(
-                ppairs,
-                self.disc.ops.as_ref(),
-                d,
-                (&state.u, dr_eff),
-                &mut self.velocity_gradient,
-                &mut self.scratch,
-            );
+            stages::shift_velocity(ppairs, self.disc.ops.as_ref(), d, (&state.u, dr_eff), &mut self.scratch);
             for i in 0..n {
                 if state.kind[i] == Kind::Fluid {
                     state.x[i] += self.shift[i];

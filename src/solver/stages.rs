@@ -116,16 +116,14 @@ pub fn shifting<C: PairCoefficients + ?Sized>(
 
 /// `(δr · ∇) u` at each particle, with the gradient operator of the scheme:
 /// the first-order Taylor correction of the velocity of a shifted particle.
-/// `grad` is scratch.
 pub fn shift_velocity<C: PairCoefficients + ?Sized>(
     pairs: PairView<'_>,
     ops: &C,
     dim: usize,
     (u, dr): (&[Vec3], &[Vec3]),
-    grad: &mut [[Vec3; 3]],
     out: &mut [Vec3],
 ) {
-    operators::directional_derivative(pairs, u, dr, dim, ops, grad, out);
+    operators::directional_derivative(pairs, u, dr, dim, ops, out);
 }
 
 /// Walls as half-planes: a fluid particle beyond one has crossed the wall.
