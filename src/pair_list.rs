@@ -43,7 +43,7 @@ pub struct PairKey {
 }
 
 /// `PairKey::code`: the search met `j` first.
-pub(crate) const FLIPPED: u8 = 0x80;
+const FLIPPED: u8 = 0x80;
 
 impl PairKey {
     /// The key of the pair the search found from particle `a` (met first)
@@ -108,33 +108,22 @@ impl Store {
         }
     }
 
-    /// The pairs `range` (at most `BATCH`) with `dx` zero, for loops that
-    /// read only `i, j`.
+    /// The pairs `range` (at most `BATCH`): the list's own slice, or made in
+    /// `buf`, with `dx` zero unless `with_dx` (loops that read only `i, j`).
     #[inline]
-    fn keys<'s>(&'s self, range: Range<usize>, buf: &'s mut [Pair; BATCH]) -> &'s [Pair] {
-        match self {
-            Store::Explicit(p) => &p[range],
-            Store::Compact { keys, .. } => {
-                let n = range.len();
-                for (out, k) in buf.iter_mut().zip(&keys[range]) {
-                    (out.i, out.j) = (k.i, k.j);
-                }
-                &buf[..n]
-            }
-        }
-    }
-
-    /// The pairs `range` (at most `BATCH`): the list's own slice, or made in `buf`.
-    #[inline]
-    fn batch<'s>(&'s self, range: Range<usize>, buf: &'s mut [Pair; BATCH]) -> &'s [Pair] {
+    fn batch<'s>(&'s self, range: Range<usize>, buf: &'s mut [Pair; BATCH], with_dx: bool) -> &'s [Pair] {
         match self {
             Store::Explicit(p) => &p[range],
             Store::Compact { keys, pos, shifts, d } => {
                 let n = range.len();
                 let keys = &keys[range];
-                match d {
-                    2 => fill::<2>(keys, pos, shifts, buf),
-                    _ => fill::<3>(keys, pos, shifts, buf),
+                match (with_dx, d) {
+                    (false, _) => buf
+                        .iter_mut()
+                        .zip(keys)
+                        .for_each(|(out, k)| (out.i, out.j) = (k.i, k.j)),
+                    (true, 2) => fill::<2>(keys, pos, shifts, buf),
+                    (true, _) => fill::<3>(keys, pos, shifts, buf),
                 }
                 &buf[..n]
             }
@@ -708,12 +697,10 @@ impl<'a> PairView<'a> {
             let mut values = [0.0; BATCH];
             let mut buf = [NO_PAIR; BATCH];
             for start in range.clone().step_by(BATCH) {
-                let range = start..(start + BATCH).min(range.end);
-                let batch = if with_dx {
-                    self.list.store.batch(range, &mut buf)
-                } else {
-                    self.list.store.keys(range, &mut buf)
-                };
+                let batch = self
+                    .list
+                    .store
+                    .batch(start..(start + BATCH).min(range.end), &mut buf, with_dx);
                 let values = &mut values[..batch.len()];
                 pre(batch, values);
                 for (p, &v) in batch.iter().zip(values.iter()) {
