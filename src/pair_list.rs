@@ -470,6 +470,13 @@ impl<'a> PairView<'a> {
         self.list.wrap_len
     }
 
+    /// Particle `i`'s entries in the spills of a split loop (`next` as long
+    /// as the particles or empty, `wrap` `wrap_len()` long), in the order
+    /// they are combined.
+    pub fn spilled<'s, T>(&self, i: usize, next: &'s [T], wrap: &'s [T]) -> impl Iterator<Item = &'s T> + 's {
+        next.get(i).into_iter().chain(self.wrap_index(i).map(|w| &wrap[w]))
+    }
+
     /// Particle `i`'s place in the second spill, if it has one.
     #[inline]
     pub fn wrap_index(&self, i: usize) -> Option<usize> {
@@ -599,9 +606,8 @@ impl<'a> PairView<'a> {
         self.split_loop(out, [next, wrap], pre, f);
         let (next, wrap) = (&*next, &*wrap);
         par_for_each(out, |i, o| {
-            combine(o, next[i]);
-            if let Some(w) = self.wrap_index(i) {
-                combine(o, wrap[w]);
+            for s in self.spilled(i, next, wrap) {
+                combine(o, *s);
             }
         });
     }

@@ -272,9 +272,7 @@ impl<'s> PressureSolver<'s> {
         if halo.is_some() {
             // Pairs of the owned rows only (the halo's own rows are another rank's).
             dirichlet_neighbour = (0..n).any(|i| {
-                let s = mine[i].mixed
-                    || next.get(i).is_some_and(|s| s.mixed)
-                    || pairs.wrap_index(i).is_some_and(|w| wrap[w].mixed);
+                let s = mine[i].mixed || pairs.spilled(i, next, wrap).any(|s| s.mixed);
                 s && own(row_of[i])
             });
         }
@@ -376,10 +374,7 @@ impl<'s> PressureSolver<'s> {
         let (mine, next, wrap) = (&*mine, &*next, &*wrap);
         let whole = |i: usize| {
             let mut s = mine[i];
-            for o in [next.get(i), pairs.wrap_index(i).map(|w| &wrap[w])]
-                .into_iter()
-                .flatten()
-            {
+            for o in pairs.spilled(i, next, wrap) {
                 s.diag += o.diag;
                 s.known += o.known;
                 s.touches |= o.touches;
