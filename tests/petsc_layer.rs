@@ -170,6 +170,37 @@ fn safe_layer() {
     a.mult(&x, &mut y).unwrap();
     y.axpy(-1.0, &b).unwrap();
     assert!(y.norm2().unwrap() <= 1e-7 * b.norm2().unwrap());
+    // CG tests the true residual (the default here, `Ksp::default_norm`):
+    // with Jacobi on the shifted Laplacian A + 2I (D = 4I, κ < 3, stopped
+    // after a few iterations with a residual left) the norm it reports is
+    // ‖b − A x‖ up to the round-off of its recurrence, where PETSc's own
+    // default for CG, the preconditioned ‖D⁻¹ r‖, is exactly a quarter of
+    // it. A user's `-ksp_norm_type` is kept.
+    let shifted: Vec<f64> = r.iter().zip(&c).zip(&v).map(|((i, j), a)| if i == j { a + 2.0 } else { *a }).collect();
+    let mut a4 = Matrix::from_coo(&s, n, &r, &c).unwrap();
+    a4.set_values(&shifted).unwrap();
+    let bn = b.norm2().unwrap();
+    for (prefix, norm, ratio) in [("jacobi_", None, 1.0), ("given_", Some("preconditioned"), 0.25)] {
+        s.set_default_option(&format!("-{prefix}pc_type"), "jacobi").unwrap();
+        if let Some(norm) = norm {
+            s.set_default_option(&format!("-{prefix}ksp_norm_type"), norm).unwrap();
+        }
+        let mut config = KspConfig::pressure(true, false);
+        (config.prefix, config.rtol) = (prefix.into(), 1e-3);
+        let mut k = Ksp::new(&s, config).unwrap();
+        k.set_operators(&a4).unwrap();
+        let mut xj = a4.create_vector().unwrap();
+        let st = k.solve(&b, &mut xj).unwrap();
+        a4.mult(&xj, &mut y).unwrap();
+        y.axpy(-1.0, &b).unwrap();
+        let res = y.norm2().unwrap();
+        assert!(res > 0.0 && res <= 1e-3 * bn / ratio, "{prefix}: {st:?}, residual {res:e}");
+        assert!(
+            (st.residual_norm - ratio * res).abs() <= 1e-3 * res,
+            "{prefix}: reported {:e}, the true residual is {res:e} (expected {ratio} of it)",
+            st.residual_norm
+        );
+    }
 
     // A matrix of another size: the KSP is reset rather than refusing it.
     let (r2, c2, v2) = laplacian_1d(n + 7);

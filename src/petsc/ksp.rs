@@ -216,6 +216,34 @@ impl<'s> Ksp<'s> {
             // SAFETY: valid KSP; last so that command-line options win.
             check("KSPSetFromOptions", unsafe { ffi::KSPSetFromOptions(self.raw) })?;
             self.from_options_done = true;
+            self.default_norm()?;
+        }
+        Ok(())
+    }
+
+    /// CG stops on the true residual, `‖b − A x‖ ≤ rtol ‖b‖`, unless
+    /// `-{prefix}ksp_norm_type` says otherwise. That residual is the
+    /// divergence (or density) error the corrected velocity keeps, times
+    /// ρ/Δt: the quantity the step can use. PETSc's default for CG, the
+    /// preconditioned norm `‖B r‖`, says nothing about it, and it costs a
+    /// preconditioner application before the first test: a warm start that
+    /// already meets the tolerance (a flow near rest) paid a V-cycle for
+    /// nothing; now it pays one MatMult. Other Krylov methods keep their
+    /// own default (GMRES with left preconditioning has no true residual).
+    fn default_norm(&mut self) -> Result<()> {
+        if self.session.has_option(&format!("-{}ksp_norm_type", self.config.prefix))? {
+            return Ok(());
+        }
+        let mut kt: *const c_char = std::ptr::null();
+        // SAFETY: valid KSP; the type string is owned by PETSc.
+        check("KSPGetType", unsafe { ffi::KSPGetType(self.raw, &mut kt) })?;
+        // SAFETY: NUL-terminated string owned by PETSc, read at once.
+        let cg = !kt.is_null() && unsafe { CStr::from_ptr(kt) }.to_bytes() == b"cg";
+        if cg {
+            // SAFETY: valid KSP; CG (left preconditioned, its only side) supports this norm.
+            check("KSPSetNormType", unsafe {
+                ffi::KSPSetNormType(self.raw, ffi::KSPNormType::KSP_NORM_UNPRECONDITIONED)
+            })?;
         }
         Ok(())
     }
