@@ -176,7 +176,12 @@ fn safe_layer() {
     // ‖b − A x‖ up to the round-off of its recurrence, where PETSc's own
     // default for CG, the preconditioned ‖D⁻¹ r‖, is exactly a quarter of
     // it. A user's `-ksp_norm_type` is kept.
-    let shifted: Vec<f64> = r.iter().zip(&c).zip(&v).map(|((i, j), a)| if i == j { a + 2.0 } else { *a }).collect();
+    let shifted: Vec<f64> = r
+        .iter()
+        .zip(&c)
+        .zip(&v)
+        .map(|((i, j), a)| if i == j { a + 2.0 } else { *a })
+        .collect();
     let mut a4 = Matrix::from_coo(&s, n, &r, &c).unwrap();
     a4.set_values(&shifted).unwrap();
     let bn = b.norm2().unwrap();
@@ -194,7 +199,10 @@ fn safe_layer() {
         a4.mult(&xj, &mut y).unwrap();
         y.axpy(-1.0, &b).unwrap();
         let res = y.norm2().unwrap();
-        assert!(res > 0.0 && res <= 1e-3 * bn / ratio, "{prefix}: {st:?}, residual {res:e}");
+        assert!(
+            res > 0.0 && res <= 1e-3 * bn / ratio,
+            "{prefix}: {st:?}, residual {res:e}"
+        );
         assert!(
             (st.residual_norm - ratio * res).abs() <= 1e-3 * res,
             "{prefix}: reported {:e}, the true residual is {res:e} (expected {ratio} of it)",

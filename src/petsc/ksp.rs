@@ -231,7 +231,10 @@ impl<'s> Ksp<'s> {
     /// nothing; now it pays one MatMult. Other Krylov methods keep their
     /// own default (GMRES with left preconditioning has no true residual).
     fn default_norm(&mut self) -> Result<()> {
-        if self.session.has_option(&format!("-{}ksp_norm_type", self.config.prefix))? {
+        if self
+            .session
+            .has_option(&format!("-{}ksp_norm_type", self.config.prefix))?
+        {
             return Ok(());
         }
         let mut kt: *const c_char = std::ptr::null();

@@ -497,11 +497,12 @@ impl<'s> Projection<'s> {
         }
         if self.stages.body_force {
             self.runs.body_force += 1;
-            for i in 0..n {
-                if state.kind[i] == Kind::Fluid {
-                    state.u[i] += dt * self.explicit_force;
+            let (kind, f) = (&state.kind, dt * self.explicit_force);
+            par_for_each(&mut state.u, |i, u| {
+                if kind[i] == Kind::Fluid {
+                    *u += f;
                 }
-            }
+            });
         }
         if self.stages.viscous && implicit {
             self.runs.viscous += 1;
@@ -509,11 +510,12 @@ impl<'s> Projection<'s> {
         }
         if self.stages.viscous && self.stages.walls {
             // Walls are fixed: their mirrored velocities served the viscous term only.
-            for i in 0..n {
-                if state.kind[i] != Kind::Fluid {
-                    state.u[i] = Vec3::zeros();
+            let kind = &state.kind;
+            par_for_each(&mut state.u, |i, u| {
+                if kind[i] != Kind::Fluid {
+                    *u = Vec3::zeros();
                 }
-            }
+            });
         }
         // Koshizuka's collision model, where the scene asks for it.
         if let Some(c) = &self.scene.collision {
@@ -538,10 +540,11 @@ impl<'s> Projection<'s> {
         // The unknowns: fluid and wall particles off the free surface; with
         // mirror walls the wall particles are images of the fluid, not unknowns.
         let walls_have_rows = !self.mirror_walls;
-        for i in 0..n {
-            let k = state.kind[i];
-            self.unknown[i] = (k == Kind::Fluid || (k == Kind::Wall && walls_have_rows)) && !state.free_surface[i];
-        }
+        let (kind, fs) = (&state.kind, &state.free_surface);
+        par_for_each(&mut self.unknown, |i, u| {
+            let k = kind[i];
+            *u = (k == Kind::Fluid || (k == Kind::Wall && walls_have_rows)) && !fs[i];
+        });
         if !self.mirror_walls
             && self.stages.walls
             && self.stages.free_surface
@@ -621,14 +624,19 @@ impl<'s> Projection<'s> {
         let g = self.gravity_in_pressure;
         self.pi.resize(n, 0.0);
         self.known.resize(n, 0.0);
-        for i in 0..n {
-            let hydro = rho * g.dot(&state.x[i]);
-            self.known[i] = -hydro;
-            self.pi[i] = state.p[i] - hydro;
-            if diag > 0.0 {
-                self.source[i] += diag * hydro;
-            }
-        }
+        let (x, p) = (&state.x, &state.p);
+        (&mut self.known[..], &mut self.pi[..], &mut self.source[..n])
+            .into_par_iter()
+            .with_min_len(MIN_PARTICLES_PER_TASK)
+            .enumerate()
+            .for_each(|(i, (known, pi, source))| {
+                let hydro = rho * g.dot(&x[i]);
+                *known = -hydro;
+                *pi = p[i] - hydro;
+                if diag > 0.0 {
+                    *source += diag * hydro;
+                }
+            });
         self.times.ppe_assembly += t.elapsed().as_secs_f64();
         let ppe = self.ppe.solve(
             PpeSystem {
@@ -651,13 +659,18 @@ impl<'s> Projection<'s> {
         // 6. Velocity correction (eq. 9): u^{n+1} = u* − (Δt/ρ) ∇P.
         let t = Instant::now();
         // P = Π + ρ g·x everywhere (dummies: their wall particle's Π, extrapolated hydrostatically).
-        for i in 0..n {
-            let hydro = rho * g.dot(&state.x[i]);
-            if pc.clamp_negative {
-                self.pi[i] = self.pi[i].max(-hydro);
-            }
-            state.p[i] = self.pi[i] + hydro;
-        }
+        let (x, clamp) = (&state.x, pc.clamp_negative);
+        (&mut self.pi[..], &mut state.p[..])
+            .into_par_iter()
+            .with_min_len(MIN_PARTICLES_PER_TASK)
+            .enumerate()
+            .for_each(|(i, (pi, p))| {
+                let hydro = rho * g.dot(&x[i]);
+                if clamp {
+                    *pi = pi.max(-hydro);
+                }
+                *p = *pi + hydro;
+            });
         let ops = self.disc.ops.as_ref();
         if self.mirror_walls {
             // A wall particle shows the pressure of the fluid at its mirror image
@@ -753,23 +766,20 @@ impl<'s> Projection<'s> {
                 }
             }
         }
-        for i in 0..n {
-            if state.kind[i] == Kind::Fluid {
-                state.u[i] -= (dt / rho) * self.grad[i];
-            }
-        }
         // 7. Positions: eq. (10) r^{n+1} = r^n + Δt u^{n+1}, or eq. (11).
         let cn = self.scene.time.positions == Positions::CrankNicolson;
-        for i in 0..n {
-            if state.kind[i] == Kind::Fluid {
-                let v = if cn {
-                    0.5 * (state.u[i] + self.u_old[i])
-                } else {
-                    state.u[i]
-                };
-                state.x[i] = self.x_old[i] + dt * v;
-            }
-        }
+        let (kind, grad, x_old, u_old) = (&state.kind, &self.grad, &self.x_old, &self.u_old);
+        (&mut state.u[..], &mut state.x[..])
+            .into_par_iter()
+            .with_min_len(MIN_PARTICLES_PER_TASK)
+            .enumerate()
+            .for_each(|(i, (u, x))| {
+                if kind[i] == Kind::Fluid {
+                    *u -= (dt / rho) * grad[i];
+                    let v = if cn { 0.5 * (*u + u_old[i]) } else { *u };
+                    *x = x_old[i] + dt * v;
+                }
+            });
         state.n.copy_from_slice(&self.ratio);
         self.times.correction += t.elapsed().as_secs_f64();
 
@@ -807,12 +817,17 @@ impl<'s> Projection<'s> {
                 &self.shift
             };
             stages::shift_velocity(ppairs, self.disc.ops.as_ref(), d, (&state.u, dr_eff), &mut self.scratch);
-            for i in 0..n {
-                if state.kind[i] == Kind::Fluid {
-                    state.x[i] += self.shift[i];
-                    state.u[i] += self.scratch[i];
-                }
-            }
+            let (kind, shift, du) = (&state.kind, &self.shift, &self.scratch);
+            (&mut state.x[..], &mut state.u[..])
+                .into_par_iter()
+                .with_min_len(MIN_PARTICLES_PER_TASK)
+                .enumerate()
+                .for_each(|(i, (x, u))| {
+                    if kind[i] == Kind::Fluid {
+                        *x += shift[i];
+                        *u += du[i];
+                    }
+                });
         }
         let mut inside_wall = Vec::new();
         let wall_crossings = if self.stages.walls {

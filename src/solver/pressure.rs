@@ -312,8 +312,11 @@ impl<'s> PressureSolver<'s> {
             self.entry_cols.reserve_exact(slots + slots / 32);
             self.entry_vals.reserve_exact(slots + slots / 32);
         }
-        self.entry_cols.resize(slots, -1);
-        self.entry_vals.resize(slots, 0.0);
+        // Every slot unused (column −1) to start with, written on every core:
+        // 12 bytes a slot, the largest fill of the step. (An unused slot's
+        // value is never read; it is set only because a Vec's must be.)
+        self.entry_cols.par_extend(rayon::iter::repeat_n(-1, slots));
+        self.entry_vals.par_extend(rayon::iter::repeat_n(0.0, slots));
         {
             let cols = as_atomic_i32(&mut self.entry_cols);
             let vals = as_atomic_f64(&mut self.entry_vals);
