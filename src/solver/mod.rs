@@ -338,15 +338,25 @@ impl<'s> Projection<'s> {
     fn resize(&mut self, n: usize) {
         for v in [
             &mut self.ratio,
-            &mut self.ratio_prev,
-            &mut self.rate,
             &mut self.div,
             &mut self.source,
             &mut self.comp,
             &mut self.lap,
-            &mut self.pmin,
         ] {
             v.resize(n, 0.0);
+        }
+        // The arrays of one source or one gradient only, where the scene uses it.
+        let pc = &self.scene.pressure;
+        for (v, used) in [
+            (&mut self.ratio_prev, pc.source == Source::KondoKoshizuka),
+            (&mut self.rate, matches!(pc.source, Source::Hs | Source::Ecs)),
+            (&mut self.pmin, matches!(pc.gradient, Gradient::Pmin | Gradient::Cmps)),
+        ] {
+            if used {
+                v.resize(n, 0.0);
+            } else {
+                *v = Vec::new();
+            }
         }
         for v in [&mut self.grad, &mut self.shift, &mut self.scratch] {
             v.resize(n, Vec3::zeros());
@@ -803,31 +813,33 @@ impl<'s> Projection<'s> {
                 &mut self.shift_scratch,
                 &mut self.shift,
             );
-            // With renormalisation, (δr·∇)u = (M⁻ᵀ δr)·(plain gradient of u).
-            let corrected: Vec<Vec3>;
-            let dr_eff: &[Vec3] = if self.stages.correction {
-                corrected = self
-                    .shift
-                    .iter()
-                    .zip(&self.corr)
-                    .map(|(dr, m)| m.transpose() * dr)
-                    .collect();
-                &corrected
-            } else {
-                &self.shift
-            };
-            stages::shift_velocity(ppairs, self.disc.ops.as_ref(), d, (&state.u, dr_eff), &mut self.scratch);
-            let (kind, shift, du) = (&state.kind, &self.shift, &self.scratch);
-            (&mut state.x[..], &mut state.u[..])
-                .into_par_iter()
-                .with_min_len(MIN_PARTICLES_PER_TASK)
-                .enumerate()
-                .for_each(|(i, (x, u))| {
-                    if kind[i] == Kind::Fluid {
-                        *x += shift[i];
-                        *u += du[i];
-                    }
-                });
+            // The positions first: δr is then free to hold what the velocity
+            // correction contracts with (the list keeps its own positions).
+            let kind = &state.kind;
+            let shift = &self.shift;
+            par_for_each(&mut state.x, |i, x| {
+                if kind[i] == Kind::Fluid {
+                    *x += shift[i];
+                }
+            });
+            if self.stages.correction {
+                // With renormalisation, (δr·∇)u = (M⁻ᵀ δr)·(plain gradient of u).
+                let corr = &self.corr;
+                par_for_each(&mut self.shift, |i, dr| *dr = corr[i].transpose() * *dr);
+            }
+            stages::shift_velocity(
+                ppairs,
+                self.disc.ops.as_ref(),
+                d,
+                (&state.u, &self.shift),
+                &mut self.scratch,
+            );
+            let du = &self.scratch;
+            par_for_each(&mut state.u, |i, u| {
+                if kind[i] == Kind::Fluid {
+                    *u += du[i];
+                }
+            });
         }
         let mut inside_wall = Vec::new();
         let wall_crossings = if self.stages.walls {

@@ -524,6 +524,9 @@ impl<'s> PressureSolver<'s> {
         b.set_local(&rhs)?;
         let mut x = b.duplicate()?;
         x.set_local(&guess)?;
+        // In PETSc's vectors and matrix now: freed before the AMG setup, the
+        // step's peak (32 bytes a row).
+        drop((rhs, guess, diagonal, lengths, row_ptr));
         let ns = if singular {
             let ns = NullSpace::constant(self.session)?;
             a.set_null_space(&ns, true)?;
@@ -569,7 +572,7 @@ impl<'s> PressureSolver<'s> {
             // A reused hierarchy that no longer fits, or a warm start far from the
             // answer: one more try, with a fresh hierarchy and from zero.
             rebuild = true;
-            x.set_local(&vec![0.0; guess.len()])?;
+            x.fill(0.0)?;
             self.ksp.set_reuse_preconditioner(false)?;
             self.ksp.set_operators(&a)?;
             result = self.ksp.solve(&b, &mut x);
