@@ -129,6 +129,11 @@ fn dam_break_on_one_two_and_three_ranks_agree() {
         l0,
     );
     particles_crossed_cuts(&s);
+    for (k, s) in s.iter().enumerate().skip(1) {
+        // Its spray count needs every particle in one place: the start and each step.
+        let gathers = s["ranks_division"]["gathers"].as_u64();
+        assert_eq!(gathers, Some(51), "{} ranks: gathers", k + 1);
+    }
 }
 
 /// The same dam break cut again whenever the ranks' counts differ
@@ -155,14 +160,61 @@ fn a_dam_break_cut_again_during_the_run_agrees_with_one_rank() {
 }
 
 /// The hydrostatic tank (the free surface at rest, gravity in the pressure).
+/// Its metrics are sums (`CaseMetrics::tally`): on 2 and 3 ranks each rank
+/// sums its own particles and nothing is gathered to rank 0 but the start
+/// and the end (the two frames of this run), where the dam break, whose
+/// spray count needs every particle in one place, gathers every step. The
+/// measured series agree with one rank's to the solve's tolerance (the
+/// pressure to 1e-8 relative, module doc).
 #[test]
 fn hydrostatic_tank_on_one_two_and_three_ranks_agree() {
-    agree_on_one_two_three(
+    let summaries = agree_on_one_two_three(
         &scene("hydrostatic"),
         &["--spacing", "0.005", "--max-steps", "50"],
         "hydrostatic",
         0.005,
     );
+    let series = |ranks: usize| {
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("ranks_hydrostatic_{ranks}"));
+        let frames = Pvd::read(&dir.join("frames.pvd")).unwrap().entries().len();
+        let csv = std::fs::read_to_string(dir.join("timeseries.csv")).unwrap();
+        let column = csv
+            .lines()
+            .next()
+            .unwrap()
+            .split(',')
+            .position(|c| c == "bottom_pressure");
+        let column = column.expect("a bottom_pressure column");
+        let bottom: Vec<f64> = csv
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').nth(column).unwrap().parse().unwrap())
+            .collect();
+        (frames, bottom)
+    };
+    let (_, one) = series(1);
+    assert_eq!(one.len(), 50);
+    for (k, s) in summaries.iter().enumerate().skip(1) {
+        let (frames, bottom) = series(k + 1);
+        assert_eq!(
+            frames, 2,
+            "frames between the start and the end: the count below assumes none"
+        );
+        assert_eq!(
+            s["ranks_division"]["gathers"].as_u64(),
+            Some(2),
+            "{} ranks: gathers to rank 0 beyond the start and the end",
+            k + 1
+        );
+        for (step, (a, b)) in one.iter().zip(&bottom).enumerate() {
+            assert!(
+                (a - b).abs() <= 1e-8 * a.abs(),
+                "{} ranks, step {}: bottom pressure {b} against {a} on one rank",
+                k + 1,
+                step + 1
+            );
+        }
+    }
 }
 
 /// Taylor–Green (ISPH, periodic in x and y, shifting): halos wrap round

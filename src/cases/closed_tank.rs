@@ -1,8 +1,8 @@
 //! Closed tank (pure-Neumann PPE): the pressure must be hydrostatic up to a
 //! constant, `dp/dy = −ρ g`; the mean pressure must not drift.
 
-use super::{pressure_line, CaseMetrics};
-use crate::particles::{Kind, Particles};
+use super::{line_fit, line_sums, pressure_line, CaseMetrics, Sample, Tally};
+use crate::particles::Particles;
 
 pub struct Metrics {
     rho_g: f64,
@@ -18,19 +18,24 @@ impl Metrics {
             mean: Vec::new(),
         }
     }
-    fn mean_pressure(s: &Particles) -> f64 {
-        let p: Vec<f64> = (0..s.len())
-            .filter(|&i| s.kind[i] == Kind::Fluid)
-            .map(|i| s.p[i])
-            .collect();
-        p.iter().sum::<f64>() / p.len().max(1) as f64
-    }
+}
+
+/// The mean fluid pressure `Σp / n` of line sums `[n, Σy, Σp, Σy², Σyp]`.
+fn mean_pressure(sums: &[f64]) -> f64 {
+    sums[2] / sums[0].max(1.0)
 }
 
 impl CaseMetrics for Metrics {
-    fn sample(&mut self, t: f64, s: &Particles) {
+    fn tally(&self, _t: f64, s: &Particles) -> Option<Tally> {
+        Some(Tally {
+            sums: line_sums(s, 1, |_| true).to_vec(),
+            maxima: Vec::new(),
+        })
+    }
+    fn sample(&mut self, t: f64, on: Sample<'_>) {
         if t > 0.0 {
-            self.mean.push((t, Self::mean_pressure(s)));
+            let sums = self.totals(t, on).sums;
+            self.mean.push((t, mean_pressure(&sums)));
         }
     }
     fn summary(&self, _t: f64, s: &Particles) -> serde_json::Value {
@@ -52,10 +57,8 @@ impl CaseMetrics for Metrics {
     fn columns(&self) -> Vec<String> {
         ["mean_pressure", "pressure_gradient"].map(String::from).to_vec()
     }
-    fn row(&self, _t: f64, s: &Particles) -> Vec<f64> {
-        vec![
-            Self::mean_pressure(s),
-            pressure_line(s, 1, |_| true).map_or(f64::NAN, |f| f.1),
-        ]
+    fn row(&self, t: f64, on: Sample<'_>) -> Vec<f64> {
+        let sums = self.totals(t, on).sums;
+        vec![mean_pressure(&sums), line_fit(&sums).map_or(f64::NAN, |f| f.1)]
     }
 }

@@ -15,7 +15,7 @@
 //! the mean pressure of the fluid and wall particles within `2 l0` of the
 //! point, reported as `p/(ρgH)` against `t* = t √(g/H)`, `H` the column height.
 
-use super::CaseMetrics;
+use super::{particles, CaseMetrics, Sample};
 use crate::geometry::{Domain, Vec3};
 use crate::neighbours::{CellList, Pair};
 use crate::particles::{Kind, Particles};
@@ -216,7 +216,8 @@ impl Metrics {
 }
 
 impl CaseMetrics for Metrics {
-    fn sample(&mut self, t: f64, s: &Particles) {
+    fn sample(&mut self, t: f64, on: Sample<'_>) {
+        let s = particles(on);
         let b = body_front(s, self.l0, &mut self.cells, &mut self.scratch);
         self.last = Some(b);
         let tt = dam_break::front_time(t, self.g, self.a);
@@ -285,7 +286,8 @@ impl CaseMetrics for Metrics {
         c.extend(&PROBE_COLUMNS[..self.probes.len()]);
         c.into_iter().map(String::from).collect()
     }
-    fn row(&self, t: f64, s: &Particles) -> Vec<f64> {
+    fn row(&self, t: f64, on: Sample<'_>) -> Vec<f64> {
+        let s = particles(on);
         let b = self.last.unwrap_or(BodyFront {
             front: f64::NAN,
             spray: 0,

@@ -3,7 +3,7 @@
 //! half of the tank, averaged over the second half of the run, and the pressure noise (temporal standard deviation of
 //! the bottom pressure over the second half of the run).
 
-use super::{pressure_line, CaseMetrics};
+use super::{line_fit, line_sums, CaseMetrics, Sample, Tally};
 use crate::particles::{Kind, Particles};
 use crate::reference::hydrostatic::Hydrostatic;
 
@@ -28,18 +28,28 @@ impl Metrics {
             bottom: Vec::new(),
         }
     }
-    /// Fitted (bottom pressure, gradient) over the central half of each
-    /// horizontal axis, away from the surface.
-    fn fit(&self, s: &Particles) -> Option<(f64, f64)> {
+    /// The sums of the line fitted through the pressures of the central half
+    /// of each horizontal axis, away from the surface.
+    fn sums(&self, s: &Particles) -> [f64; 5] {
         let (w, h, l0, up) = (self.width, self.exact.depth, self.l0, self.up);
         let central = |i: usize| (0..up).all(|k| (s.x[i][k] - 0.5 * w[k]).abs() < 0.25 * w[k]);
-        pressure_line(s, up, |i| central(i) && s.x[i][up] < h - 3.0 * l0)
+        line_sums(s, up, |i| central(i) && s.x[i][up] < h - 3.0 * l0)
+    }
+    /// Fitted (bottom pressure, gradient).
+    fn fit(&self, s: &Particles) -> Option<(f64, f64)> {
+        line_fit(&self.sums(s))
     }
 }
 
 impl CaseMetrics for Metrics {
-    fn sample(&mut self, t: f64, s: &Particles) {
-        if let Some((a, _)) = self.fit(s) {
+    fn tally(&self, _t: f64, s: &Particles) -> Option<Tally> {
+        Some(Tally {
+            sums: self.sums(s).to_vec(),
+            maxima: Vec::new(),
+        })
+    }
+    fn sample(&mut self, t: f64, on: Sample<'_>) {
+        if let Some((a, _)) = line_fit(&self.totals(t, on).sums) {
             self.bottom.push((t, a));
         }
     }
@@ -77,7 +87,8 @@ impl CaseMetrics for Metrics {
     fn columns(&self) -> Vec<String> {
         ["bottom_pressure", "bottom_pressure_exact"].map(String::from).to_vec()
     }
-    fn row(&self, _t: f64, s: &Particles) -> Vec<f64> {
-        vec![self.fit(s).map_or(f64::NAN, |f| f.0), self.exact.scale()]
+    fn row(&self, t: f64, on: Sample<'_>) -> Vec<f64> {
+        let fit = line_fit(&self.totals(t, on).sums);
+        vec![fit.map_or(f64::NAN, |f| f.0), self.exact.scale()]
     }
 }

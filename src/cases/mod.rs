@@ -12,17 +12,52 @@ mod taylor_green;
 use crate::particles::{Kind, Particles};
 use crate::scene::{Case, Scene, Setup};
 
+/// Sums and maxima over particles: what a reducible case's sample and row
+/// read. On several ranks each rank tallies its own particles and the
+/// tallies are combined (`MPI_Allreduce`, sum and max), so that no rank
+/// gathers every particle to measure.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Tally {
+    pub sums: Vec<f64>,
+    pub maxima: Vec<f64>,
+}
+
+/// What a sample or a row reads: every particle in one place, or the
+/// combined tallies of the ranks.
+#[derive(Clone, Copy, Debug)]
+pub enum Sample<'a> {
+    Particles(&'a Particles),
+    Tally(&'a Tally),
+}
+
 /// A case's metrics: sampled after each step, summarised at the end.
 pub trait CaseMetrics {
-    /// Called at t = 0 and after every step.
-    fn sample(&mut self, t: f64, state: &Particles);
-    /// The metrics at the end of the run, as JSON fields. The first field is
-    /// the case's headline error.
+    /// The sums and maxima that [`CaseMetrics::sample`] and
+    /// [`CaseMetrics::row`] read from the particles `s` (on several ranks,
+    /// one rank's own), or `None` when the case needs every particle in one
+    /// place (the dam break counts neighbours to tell spray): then rank 0
+    /// gathers them.
+    fn tally(&self, _t: f64, _s: &Particles) -> Option<Tally> {
+        None
+    }
+    /// The tally a sample stands for: its own, or the particles' (a case
+    /// with a tally only).
+    fn totals(&self, t: f64, on: Sample<'_>) -> Tally {
+        match on {
+            Sample::Particles(s) => self.tally(t, s).unwrap_or_default(),
+            Sample::Tally(x) => x.clone(),
+        }
+    }
+    /// Called at t = 0 and after every step: with the particles, or with the
+    /// ranks' combined tally where the case has one.
+    fn sample(&mut self, t: f64, on: Sample<'_>);
+    /// The metrics at the end of the run, as JSON fields, from every
+    /// particle. The first field is the case's headline error.
     fn summary(&self, t: f64, state: &Particles) -> serde_json::Value;
     /// The names of the per-step columns [`CaseMetrics::row`] gives.
     fn columns(&self) -> Vec<String>;
-    /// The case's metrics now, for the time series.
-    fn row(&self, t: f64, state: &Particles) -> Vec<f64>;
+    /// The case's metrics now, for the time series (read as for `sample`).
+    fn row(&self, t: f64, on: Sample<'_>) -> Vec<f64>;
     /// Writes the case's plots into `dir` at the end of a run; returns their paths.
     fn plots(&self, _dir: &std::path::Path) -> anyhow::Result<Vec<std::path::PathBuf>> {
         Ok(Vec::new())
@@ -30,6 +65,15 @@ pub trait CaseMetrics {
     /// Times at which the run writes a PNG snapshot of the particles, with their names.
     fn snapshot_times(&self) -> Vec<(String, f64)> {
         Vec::new()
+    }
+}
+
+/// The particles of a sample of a case without a tally (the run gathers
+/// them for such a case).
+pub(crate) fn particles<'a>(on: Sample<'a>) -> &'a Particles {
+    match on {
+        Sample::Particles(s) => s,
+        Sample::Tally(_) => unreachable!("a case without a tally is sampled on its particles"),
     }
 }
 
@@ -78,9 +122,19 @@ pub fn metrics_for(scene: &Scene, setup: &Setup) -> anyhow::Result<Box<dyn CaseM
 struct Both(Box<dyn CaseMetrics>, shapes::Metrics);
 
 impl CaseMetrics for Both {
-    fn sample(&mut self, t: f64, state: &Particles) {
-        self.0.sample(t, state);
-        self.1.sample(t, state);
+    fn tally(&self, t: f64, s: &Particles) -> Option<Tally> {
+        // Reducible only if both are: their sums and maxima end to end.
+        let (a, b) = (self.0.tally(t, s)?, self.1.tally(t, s)?);
+        Some(Tally {
+            sums: [a.sums, b.sums].concat(),
+            maxima: [a.maxima, b.maxima].concat(),
+        })
+    }
+    fn sample(&mut self, t: f64, on: Sample<'_>) {
+        // A shapes scene's own metrics have no tally (`shapes::Metrics`), so
+        // `Both` is sampled on the particles.
+        self.0.sample(t, on);
+        self.1.sample(t, on);
     }
     fn summary(&self, t: f64, state: &Particles) -> serde_json::Value {
         // The known case's fields win: a measurement named like one of them
@@ -98,9 +152,9 @@ impl CaseMetrics for Both {
         c.extend(self.1.columns());
         c
     }
-    fn row(&self, t: f64, state: &Particles) -> Vec<f64> {
-        let mut r = self.0.row(t, state);
-        r.extend(self.1.row(t, state));
+    fn row(&self, t: f64, on: Sample<'_>) -> Vec<f64> {
+        let mut r = self.0.row(t, on);
+        r.extend(self.1.row(t, on));
         r
     }
     fn plots(&self, dir: &std::path::Path) -> anyhow::Result<Vec<std::path::PathBuf>> {
@@ -113,9 +167,9 @@ impl CaseMetrics for Both {
     }
 }
 
-/// Least-squares line `p = a + b y` (`y` the coordinate along `axis`)
-/// through the fluid particles' pressures that pass `keep`: (a, b).
-pub(crate) fn pressure_line(s: &Particles, axis: usize, keep: impl Fn(usize) -> bool) -> Option<(f64, f64)> {
+/// The sums of a least-squares line through the fluid particles' pressures
+/// that pass `keep`, against the coordinate along `axis`: `[n, Σy, Σp, Σy², Σyp]`.
+pub(crate) fn line_sums(s: &Particles, axis: usize, keep: impl Fn(usize) -> bool) -> [f64; 5] {
     let (mut n, mut sy, mut sp, mut syy, mut syp) = (0.0, 0.0, 0.0, 0.0, 0.0);
     for i in 0..s.len() {
         if s.kind[i] == Kind::Fluid && keep(i) {
@@ -127,10 +181,23 @@ pub(crate) fn pressure_line(s: &Particles, axis: usize, keep: impl Fn(usize) -> 
             syp += y * p;
         }
     }
+    [n, sy, sp, syy, syp]
+}
+
+/// The line `p = a + b y` of [`line_sums`]: (a, b), if two or more points
+/// span it.
+pub(crate) fn line_fit(sums: &[f64]) -> Option<(f64, f64)> {
+    let [n, sy, sp, syy, syp] = <[f64; 5]>::try_from(sums).ok()?;
     let det = n * syy - sy * sy;
     if n < 2.0 || det.abs() < 1e-300 {
         return None;
     }
     let b = (n * syp - sy * sp) / det;
     Some(((sp - b * sy) / n, b))
+}
+
+/// Least-squares line `p = a + b y` (`y` the coordinate along `axis`)
+/// through the fluid particles' pressures that pass `keep`: (a, b).
+pub(crate) fn pressure_line(s: &Particles, axis: usize, keep: impl Fn(usize) -> bool) -> Option<(f64, f64)> {
+    line_fit(&line_sums(s, axis, keep))
 }

@@ -1,7 +1,7 @@
 //! Body-force channel flow against the Morris et al. (1997) series
 //! (`reference::poiseuille`): centre-line velocity and profile error.
 
-use super::CaseMetrics;
+use super::{CaseMetrics, Sample, Tally};
 use crate::particles::{Kind, Particles};
 use crate::reference::poiseuille::Poiseuille;
 
@@ -17,14 +17,19 @@ impl Metrics {
             l0,
         }
     }
+    /// `[n, Σu_x]` over the fluid particles within l0 of the centre line.
+    fn centreline_sums(&self, s: &Particles) -> [f64; 2] {
+        let c = 0.5 * self.exact.l;
+        let (mut n, mut sum) = (0.0, 0.0);
+        for i in (0..s.len()).filter(|&i| s.kind[i] == Kind::Fluid && (s.x[i].y - c).abs() < self.l0) {
+            n += 1.0;
+            sum += s.u[i].x;
+        }
+        [n, sum]
+    }
     /// Mean x-velocity of the fluid particles within l0 of the centre line.
     fn centreline(&self, s: &Particles) -> f64 {
-        let c = 0.5 * self.exact.l;
-        let v: Vec<f64> = (0..s.len())
-            .filter(|&i| s.kind[i] == Kind::Fluid && (s.x[i].y - c).abs() < self.l0)
-            .map(|i| s.u[i].x)
-            .collect();
-        v.iter().sum::<f64>() / v.len().max(1) as f64
+        mean(&self.centreline_sums(s))
     }
     /// max |u − u_exact(y, t)| / u0 over the fluid.
     fn profile_error(&self, t: f64, s: &Particles) -> f64 {
@@ -36,8 +41,19 @@ impl Metrics {
     }
 }
 
+/// `Σ / n` of `[n, Σ]` (0 for no particle).
+fn mean(&[n, sum]: &[f64; 2]) -> f64 {
+    sum / n.max(1.0)
+}
+
 impl CaseMetrics for Metrics {
-    fn sample(&mut self, _t: f64, _s: &Particles) {}
+    fn tally(&self, _t: f64, s: &Particles) -> Option<Tally> {
+        Some(Tally {
+            sums: self.centreline_sums(s).to_vec(),
+            maxima: Vec::new(),
+        })
+    }
+    fn sample(&mut self, _t: f64, _on: Sample<'_>) {}
     fn summary(&self, t: f64, s: &Particles) -> serde_json::Value {
         let uc = self.centreline(s);
         let exact = self.exact.centreline(t);
@@ -52,7 +68,9 @@ impl CaseMetrics for Metrics {
     fn columns(&self) -> Vec<String> {
         ["centreline_u", "centreline_u_exact"].map(String::from).to_vec()
     }
-    fn row(&self, t: f64, s: &Particles) -> Vec<f64> {
-        vec![self.centreline(s), self.exact.centreline(t)]
+    fn row(&self, t: f64, on: Sample<'_>) -> Vec<f64> {
+        let sums = self.totals(t, on).sums;
+        let centre = <[f64; 2]>::try_from(&sums[..]).map_or(f64::NAN, |s| mean(&s));
+        vec![centre, self.exact.centreline(t)]
     }
 }

@@ -8,7 +8,7 @@
 //! strained drop.
 
 use super::measure::Measurement;
-use super::CaseMetrics;
+use super::{particles, CaseMetrics, Sample};
 use crate::geometry::Vec3;
 use crate::particles::{Kind, Particles};
 
@@ -115,7 +115,8 @@ impl Metrics {
 }
 
 impl CaseMetrics for Metrics {
-    fn sample(&mut self, t: f64, s: &Particles) {
+    fn sample(&mut self, t: f64, on: Sample<'_>) {
+        let s = particles(on);
         if self.start.is_none() {
             self.start = Some(self.integrals(s));
         }
@@ -183,7 +184,8 @@ impl CaseMetrics for Metrics {
         c.extend(self.measures.iter().map(|m| m.name.clone()));
         c
     }
-    fn row(&self, _t: f64, s: &Particles) -> Vec<f64> {
+    fn row(&self, _t: f64, on: Sample<'_>) -> Vec<f64> {
+        let s = particles(on);
         let i = self.integrals(s);
         let mut r = vec![i.kinetic_energy, i.centre.x, i.centre.y];
         if self.d == 3 {

@@ -1,7 +1,7 @@
 //! Taylor–Green vortex (periodic unit box) against the analytic solution,
 //! with PySPH's metrics (`reference::taylor_green`).
 
-use super::CaseMetrics;
+use super::{CaseMetrics, Sample, Tally};
 use crate::particles::{Kind, Particles};
 use crate::reference::taylor_green::{fit_decay_rate, DecayQuantity, TaylorGreen};
 
@@ -27,8 +27,24 @@ impl Metrics {
 }
 
 impl CaseMetrics for Metrics {
-    fn sample(&mut self, t: f64, s: &Particles) {
-        self.umax.push((t, crate::solver::max_speed(s)));
+    /// Sums `[n, Σ| |u| − |u_e| |, Σ|u_e|]` over the fluid (the L1 speed error
+    /// of [`TaylorGreen::velocity_errors`], in its order) and the largest speed.
+    fn tally(&self, t: f64, s: &Particles) -> Option<Tally> {
+        let (mut n, mut sum_mag_diff, mut sum_exact) = (0.0, 0.0, 0.0);
+        for i in (0..s.len()).filter(|&i| s.kind[i] == Kind::Fluid) {
+            let (x, u) = (s.x[i], s.u[i]);
+            let e = self.exact.velocity(x.x, x.y, t);
+            sum_mag_diff += (u.x.hypot(u.y) - e[0].hypot(e[1])).abs();
+            sum_exact += e[0].hypot(e[1]);
+            n += 1.0;
+        }
+        Some(Tally {
+            sums: vec![n, sum_mag_diff, sum_exact],
+            maxima: vec![crate::solver::max_speed(s)],
+        })
+    }
+    fn sample(&mut self, t: f64, on: Sample<'_>) {
+        self.umax.push((t, self.totals(t, on).maxima[0]));
     }
     fn summary(&self, t: f64, s: &Particles) -> serde_json::Value {
         let (x, u) = Self::fluid(s);
@@ -56,12 +72,16 @@ impl CaseMetrics for Metrics {
             .map(String::from)
             .to_vec()
     }
-    fn row(&self, t: f64, s: &Particles) -> Vec<f64> {
-        let (x, u) = Self::fluid(s);
-        let e = self
-            .exact
-            .velocity_errors(t, &x, &u)
-            .map_or(f64::NAN, |e| e.l1_magnitude);
-        vec![crate::solver::max_speed(s), self.exact.max_speed(t), e]
+    fn row(&self, t: f64, on: Sample<'_>) -> Vec<f64> {
+        let x = self.totals(t, on);
+        let [n, sum_mag_diff, sum_exact] = x.sums[..] else {
+            return vec![f64::NAN; 3];
+        };
+        let e = if n > 0.0 {
+            sum_mag_diff / n / (sum_exact / n)
+        } else {
+            f64::NAN
+        };
+        vec![x.maxima[0], self.exact.max_speed(t), e]
     }
 }

@@ -1,6 +1,6 @@
 //! `mpsph run`: one scene, start to end, with its error metrics and run time.
 
-use crate::cases;
+use crate::cases::{self, CaseMetrics, Sample, Tally};
 use crate::output::checkpoint::{self, Checkpoint, Counters};
 use crate::output::{Frames, OutputFolder, Progress, ProgressMode, Summary, TimeSeries, Value, SOLVER_COLUMNS};
 use crate::parallel::{self, Decomposition, Halo};
@@ -445,7 +445,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
     // Every particle in id order, on rank 0, when the ranks divide them.
     let mut whole = Particles::default();
     if let Some(rk) = ranks.as_mut() {
-        rk.gatherer.gather(session, &state, total, &mut whole)?;
+        rk.gather(session, &state, total, &mut whole)?;
     }
     let distributed = ranks.is_some();
     // Measurements run where every particle is: the one rank, or rank 0.
@@ -456,7 +456,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
     drop(setup);
     let mut snapshots: Vec<(String, f64)> = metrics.snapshot_times().into_iter().filter(|s| s.1 > t).collect();
     if measures {
-        metrics.sample(t, if distributed { &whole } else { &state });
+        metrics.sample(t, Sample::Particles(if distributed { &whole } else { &state }));
     }
     if let Some(fr) = frames.as_mut() {
         fr.write(if distributed { &whole } else { &state }, t, step as u64)?;
@@ -509,7 +509,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
                 // Rank 0 gathers the failed state (and the ids inside a wall)
                 // and reports as one rank would; then the last good state.
                 let inside = inside_wall_ids(session, &state, &rep.inside_wall, total)?;
-                rk.gatherer.gather(session, &state, total, &mut whole)?;
+                rk.gather(session, &state, total, &mut whole)?;
                 let message = if root {
                     match failure::check(&whole, &solver.domain, (step, t), &inside, limits) {
                         Err(f) => f.to_string(),
@@ -525,7 +525,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
                     )
                 };
                 let mut good = Particles::default();
-                rk.gatherer.gather(session, &last_good, total, &mut good)?;
+                rk.gather(session, &last_good, total, &mut good)?;
                 if root {
                     last_good = good;
                 }
@@ -551,20 +551,30 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         let checkpoint_due = every.is_some_and(|k| step % k == 0);
         let last = !(t < scene.time.end * (1.0 - 1e-12) && step < max_steps);
         let sampled = step % args.sample_every == 0 || last;
+        // On several ranks a case with a tally is measured from the ranks'
+        // combined sums and maxima; every particle goes to rank 0 only to be
+        // written, for a case that needs them all in one place, and at the end.
+        let mut totals = None;
         if let Some(rk) = ranks.as_mut() {
-            if sampled || frame_due || snapshot_due || checkpoint_due || stop[0] > 0.0 {
-                // Every particle on rank 0.
-                rk.gatherer.gather(session, &state, total, &mut whole)?;
+            if sampled {
+                totals = combined_tally(session, metrics.as_ref(), t, &state)?;
+            }
+            if (sampled && totals.is_none()) || last || frame_due || snapshot_due || checkpoint_due || stop[0] > 0.0 {
+                rk.gather(session, &state, total, &mut whole)?;
             }
         }
         let here = if distributed { &whole } else { &state };
+        let on = match &totals {
+            Some(x) => Sample::Tally(x),
+            None => Sample::Particles(here),
+        };
         let s = &rep.ppe.stats;
         counts.its_total += s.iterations as u64;
         counts.its_max = counts.its_max.max(s.iterations as u64);
         counts.crossings += rep.wall_crossings as u64;
         counts.rebuilds += u64::from(rep.ppe.pc_rebuilt);
         if measures && sampled {
-            metrics.sample(t, here);
+            metrics.sample(t, on);
         }
         if let Some(ts) = series.as_mut().filter(|_| sampled) {
             let mut row: Vec<Value> = vec![
@@ -583,9 +593,13 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
                 rep.surface_kept_inside.into(),
                 usize::from(rep.ppe.pc_rebuilt).into(),
                 rep.wall_crossings.into(),
-                crate::solver::max_speed(here).into(),
+                totals
+                    .as_ref()
+                    .and_then(|x| x.maxima.last().copied())
+                    .unwrap_or_else(|| crate::solver::max_speed(here))
+                    .into(),
             ];
-            row.extend(metrics.row(t, here).into_iter().map(Value::from));
+            row.extend(metrics.row(t, on).into_iter().map(Value::from));
             ts.row(&row)?;
         }
         if frame_due {
@@ -875,9 +889,17 @@ struct RankStats {
     rebalances: usize,
     /// The largest imbalance seen (before any rebalance).
     worst_imbalance: f64,
+    /// Times every particle went to rank 0 (to write or measure them).
+    gathers: usize,
 }
 
 impl Ranks {
+    /// Every particle of `state` (this rank's) into `out` on rank 0, in id order; counted.
+    fn gather(&mut self, session: &Session, state: &Particles, total: usize, out: &mut Particles) -> Result<()> {
+        self.stats.gathers += 1;
+        self.gatherer.gather(session, state, total, out)
+    }
+
     /// Cuts the domain again when one rank holds more than
     /// `rebalance_above` times the mean (the decision is the same on every rank).
     fn rebalance(&mut self, session: &Session, domain: &crate::geometry::Domain, state: &mut Particles) -> Result<()> {
@@ -905,12 +927,29 @@ impl Ranks {
             "halo_over_owned": if v[1] > 0.0 { v[0] / v[1] } else { 0.0 },
             "moved_per_step": v[2] / steps.max(1) as f64,
             "rebalances": s.rebalances,
+            "gathers": s.gathers,
             "rebalance_above": self.rebalance_above,
             "worst_imbalance": w[0],
             "peak_rss_bytes_max_rank": w[1],
             "peak_rss_bytes_per_owned_particle_max_rank": w[2],
         }))
     }
+}
+
+/// This rank's tally of `state` for `metrics`, summed and maximised over
+/// the ranks, the largest fluid speed appended to its maxima (the time
+/// series' column); `None` for a case without a tally (collective: the
+/// case decides it, the same on every rank).
+fn combined_tally(session: &Session, metrics: &dyn CaseMetrics, t: f64, state: &Particles) -> Result<Option<Tally>> {
+    let Some(mut x) = metrics.tally(t, state) else {
+        return Ok(None);
+    };
+    x.maxima.push(crate::solver::max_speed(state));
+    if !x.sums.is_empty() {
+        session.allreduce_sum(&mut x.sums)?;
+    }
+    session.allreduce_max(&mut x.maxima)?;
+    Ok(Some(x))
 }
 
 /// Most particles on one rank over the mean.
