@@ -19,7 +19,8 @@ PETSc options:
   -pc_hypre_boomeramg_coarsen_type HMIS -pc_hypre_boomeramg_interp_type ext+i
   -pc_hypre_boomeramg_P_max 4 (strong threshold 0.25 in 2D, 0.5 in 3D);
   CG stops on the true residual ||b - A x|| <= rtol ||b||
-  (-ksp_norm_type unpreconditioned unless you give -ksp_norm_type).
+  (-ksp_norm_type unpreconditioned unless you give -ksp_norm_type;
+  the same for -viscous_).
   -log_view, -help and -options_left behave as in any PETSc program; options
   no solver read are reported at the end of the run.
 Parallel runs: mpirun -n K mpsph run ... (each rank owns the particles of its

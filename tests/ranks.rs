@@ -361,6 +361,14 @@ fn a_solve_that_fails_on_every_rank_stops_them_together() {
     }
     let s = read_json(&dir.join("summary.json"));
     assert_eq!(s["status"], "failed", "{s}");
+    // The last good state on disk is every particle, not rank 0's part.
+    let pvd = Pvd::read(&dir.join("frames.pvd")).unwrap();
+    let last = read_vtu(&dir.join(&pvd.entries().last().unwrap().1)).unwrap();
+    assert_eq!(
+        Some(last.particles.id.len() as u64),
+        s["particles"].as_u64(),
+        "the last good frame"
+    );
 }
 
 /// The same with every fluid particle moved by up to 1e-6 l0: no answer may

@@ -122,17 +122,10 @@ pub fn metrics_for(scene: &Scene, setup: &Setup) -> anyhow::Result<Box<dyn CaseM
 struct Both(Box<dyn CaseMetrics>, shapes::Metrics);
 
 impl CaseMetrics for Both {
-    fn tally(&self, t: f64, s: &Particles) -> Option<Tally> {
-        // Reducible only if both are: their sums and maxima end to end.
-        let (a, b) = (self.0.tally(t, s)?, self.1.tally(t, s)?);
-        Some(Tally {
-            sums: [a.sums, b.sums].concat(),
-            maxima: [a.maxima, b.maxima].concat(),
-        })
-    }
+    // No tally: a shapes scene's own metrics have none (its integrals are
+    // about the centre of mass, its fronts count neighbours), so `Both` is
+    // sampled on the gathered particles.
     fn sample(&mut self, t: f64, on: Sample<'_>) {
-        // A shapes scene's own metrics have no tally (`shapes::Metrics`), so
-        // `Both` is sampled on the particles.
         self.0.sample(t, on);
         self.1.sample(t, on);
     }

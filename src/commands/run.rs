@@ -486,6 +486,20 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         let rep = match stepped {
             Ok(r) => r,
             Err(e) => {
+                if let Some(rk) = ranks
+                    .as_mut()
+                    .filter(|_| e.downcast_ref::<parallel::Collective>().is_some())
+                {
+                    // Every rank failed this step together (a solve that did not
+                    // converge): rank 0 keeps the whole last good state, as for
+                    // a failed check below. (Any other error is one rank's and
+                    // aborts the others: no collective call here.)
+                    let mut good = Particles::default();
+                    rk.gather(session, &last_good, total, &mut good)?;
+                    if root {
+                        last_good = good;
+                    }
+                }
                 failure = Some(e.context(format!("step {} (t = {:.6e} s) failed", step + 1, t + dt)));
                 break;
             }
@@ -551,14 +565,16 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         let checkpoint_due = every.is_some_and(|k| step % k == 0);
         let last = !(t < scene.time.end * (1.0 - 1e-12) && step < max_steps);
         let sampled = step % args.sample_every == 0 || last;
-        // On several ranks a case with a tally is measured from the ranks'
-        // combined sums and maxima; every particle goes to rank 0 only to be
-        // written, for a case that needs them all in one place, and at the end.
-        let mut totals = None;
+        // A case with a tally is measured from its sums and maxima, taken
+        // once for the sample and the row (on several ranks, the ranks'
+        // combined); every particle goes to rank 0 only to be written, for a
+        // case that needs them all in one place, and at the end.
+        let totals = if sampled {
+            combined_tally(session, distributed, metrics.as_ref(), t, &state)?
+        } else {
+            None
+        };
         if let Some(rk) = ranks.as_mut() {
-            if sampled {
-                totals = combined_tally(session, metrics.as_ref(), t, &state)?;
-            }
             if (sampled && totals.is_none()) || last || frame_due || snapshot_due || checkpoint_due || stop[0] > 0.0 {
                 rk.gather(session, &state, total, &mut whole)?;
             }
@@ -936,15 +952,24 @@ impl Ranks {
     }
 }
 
-/// This rank's tally of `state` for `metrics`, summed and maximised over
-/// the ranks, the largest fluid speed appended to its maxima (the time
-/// series' column); `None` for a case without a tally (collective: the
-/// case decides it, the same on every rank).
-fn combined_tally(session: &Session, metrics: &dyn CaseMetrics, t: f64, state: &Particles) -> Result<Option<Tally>> {
+/// The tally of `state` for `metrics`, the largest fluid speed appended to
+/// its maxima (the time series' column); `distributed`: this rank's, summed
+/// and maximised over the ranks (collective: whether there is one is the
+/// case's, the same on every rank). `None` for a case without a tally.
+fn combined_tally(
+    session: &Session,
+    distributed: bool,
+    metrics: &dyn CaseMetrics,
+    t: f64,
+    state: &Particles,
+) -> Result<Option<Tally>> {
     let Some(mut x) = metrics.tally(t, state) else {
         return Ok(None);
     };
     x.maxima.push(crate::solver::max_speed(state));
+    if !distributed {
+        return Ok(Some(x));
+    }
     if !x.sums.is_empty() {
         session.allreduce_sum(&mut x.sums)?;
     }

@@ -222,14 +222,16 @@ impl<'s> Ksp<'s> {
     }
 
     /// CG stops on the true residual, `‖b − A x‖ ≤ rtol ‖b‖`, unless
-    /// `-{prefix}ksp_norm_type` says otherwise. That residual is the
+    /// `-{prefix}ksp_norm_type` says otherwise (both solves: the pressure's
+    /// and an implicit viscous one). For the pressure that residual is the
     /// divergence (or density) error the corrected velocity keeps, times
-    /// ρ/Δt: the quantity the step can use. PETSc's default for CG, the
-    /// preconditioned norm `‖B r‖`, says nothing about it, and it costs a
-    /// preconditioner application before the first test: a warm start that
-    /// already meets the tolerance (a flow near rest) paid a V-cycle for
-    /// nothing; now it pays one MatMult. Other Krylov methods keep their
-    /// own default (GMRES with left preconditioning has no true residual).
+    /// ρ/Δt: the quantity the step can use; for the viscous solve, the
+    /// momentum balance's. PETSc's default for CG, the preconditioned norm
+    /// `‖B r‖`, says nothing about either, and it costs a preconditioner
+    /// application before the first test: a warm start that already meets
+    /// the tolerance (a flow near rest) paid a V-cycle for nothing; now it
+    /// pays one MatMult. Other Krylov methods keep their own default (GMRES
+    /// with left preconditioning has no true residual).
     fn default_norm(&mut self) -> Result<()> {
         if self
             .session
@@ -243,7 +245,7 @@ impl<'s> Ksp<'s> {
         // SAFETY: NUL-terminated string owned by PETSc, read at once.
         let cg = !kt.is_null() && unsafe { CStr::from_ptr(kt) }.to_bytes() == b"cg";
         if cg {
-            // SAFETY: valid KSP; CG (left preconditioned, its only side) supports this norm.
+            // SAFETY: valid KSP; CG supports this norm with its default (left) preconditioning.
             check("KSPSetNormType", unsafe {
                 ffi::KSPSetNormType(self.raw, ffi::KSPNormType::KSP_NORM_UNPRECONDITIONED)
             })?;
