@@ -390,6 +390,33 @@ fn a_perturbed_3d_tank_on_one_two_and_three_ranks_agrees() {
     );
 }
 
+/// The dam break with implicit viscosity (`fluid.implicit_viscosity`): the
+/// viscous solve's rows are the owned fluid particles, its halo columns
+/// numbered by their owners and the halo's `u*` sent back by them, as the
+/// PPE's. The same answer on 1, 2 and 3 ranks, particles crossing the cuts
+/// (its rtol 1e-10: far below the bounds, module doc).
+#[test]
+fn implicit_viscosity_on_one_two_and_three_ranks_agrees() {
+    let dir = scratch("ranks_implicit_scene");
+    let text = std::fs::read_to_string(scene("dam_break")).unwrap();
+    let implicit = text.replacen("[fluid]\n", "[fluid]\nimplicit_viscosity = true\n", 1);
+    assert_ne!(implicit, text, "dam_break.toml has a [fluid] table");
+    let file = dir.join("dam_break_implicit.toml");
+    std::fs::write(&file, implicit).unwrap();
+    let l0 = 0.0073;
+    let s = agree_on_one_two_three(
+        &file,
+        &["--spacing", "0.0073", "--max-steps", "50"],
+        "dam_break_implicit",
+        l0,
+    );
+    particles_crossed_cuts(&s);
+    for (k, s) in s.iter().enumerate() {
+        let its = s["viscous_ksp_iterations"].as_u64().unwrap_or(0);
+        assert!(its > 0, "{} ranks: no implicit viscous solve", k + 1);
+    }
+}
+
 /// The ranks `mpirun` (process `launcher`) started: (rank, process id).
 fn ranks_of(launcher: u32) -> Vec<(usize, u32)> {
     let mut found = Vec::new();

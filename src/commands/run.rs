@@ -346,11 +346,6 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
     // (crate::parallel); rank 0 gathers them all for output and measurements.
     let total = state.len();
     let mut ranks = if session.size() > 1 {
-        ensure!(
-            !scene.fluid.implicit_viscosity,
-            "{name}: `fluid.implicit_viscosity` is not yet divided among MPI ranks: run this scene on one rank, \
-             or with explicit viscosity"
-        );
         let (r, k) = (session.rank(), session.size());
         // Every rank built every particle: each counts its share for the cuts.
         let sample: Vec<_> = state.x.iter().skip(r).step_by(k).copied().collect();

@@ -503,7 +503,7 @@ impl<'s> Projection<'s> {
         let implicit = self.implicit.is_some();
         if self.stages.viscous && !implicit {
             self.runs.viscous += 1;
-            self.viscous(state, dt)?;
+            self.viscous(state, dt, halo)?;
         }
         if self.stages.body_force {
             self.runs.body_force += 1;
@@ -516,7 +516,7 @@ impl<'s> Projection<'s> {
         }
         if self.stages.viscous && implicit {
             self.runs.viscous += 1;
-            self.viscous(state, dt)?;
+            self.viscous(state, dt, halo)?;
         }
         if self.stages.viscous && self.stages.walls {
             // Walls are fixed: their mirrored velocities served the viscous term only.
@@ -885,16 +885,16 @@ impl<'s> Projection<'s> {
 
     /// Stage 3's viscous part, `u* = u^n + Δt ν ∇²u` (eq. 7): implicit, or
     /// explicit in `m` equal sub-steps (`m = 1` within the stability limit).
-    fn viscous(&mut self, state: &mut Particles, dt: f64) -> Result<()> {
+    fn viscous(&mut self, state: &mut Particles, dt: f64, halo: Option<&Halo<'_>>) -> Result<()> {
         let (n, d, nu) = (state.len(), self.domain.dim.d(), self.scene.fluid.viscosity);
         if let Some(imp) = self.implicit.as_mut() {
             let s = imp.solve(
                 self.pairs.all(),
                 self.disc.ops.as_ref(),
                 &state.kind,
-                d,
-                nu * dt,
+                (d, nu * dt),
                 &mut state.u,
+                halo,
             )?;
             self.viscous_iterations += s.iterations;
             return Ok(());

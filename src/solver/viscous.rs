@@ -14,6 +14,7 @@
 use crate::geometry::{Dim, Vec3};
 use crate::operators::PairCoefficients;
 use crate::pair_list::PairView;
+use crate::parallel::Halo;
 use crate::particles::Kind;
 use crate::petsc::{Ksp, KspConfig, Matrix, Session, SolveStats};
 use anyhow::{Context, Result};
@@ -114,31 +115,62 @@ impl<'s> ImplicitViscous<'s> {
 
     /// Replaces the fluid velocities `u` (`u^n` on entry, walls holding their
     /// mirrored values) by `u*`, with `nu_dt = ν Δt`. Returns the solves' stats
-    /// (iterations summed over the components).
+    /// (iterations summed over the components). With a `halo` (particles
+    /// divided among ranks: the first `halo.owned` are this rank's) the rows
+    /// are the owned fluid particles, rank after rank, the halo's columns
+    /// numbered by their owners, and the halo's `u*` comes from its owners
+    /// after the solve, as the PPE's pressure does.
     pub fn solve<C: PairCoefficients + ?Sized>(
         &mut self,
         pairs: PairView<'_>,
         ops: &C,
         kind: &[Kind],
-        dim: usize,
-        nu_dt: f64,
+        (dim, nu_dt): (usize, f64),
         u: &mut [Vec3],
+        halo: Option<&Halo<'_>>,
     ) -> Result<SolveStats> {
         self.row_of.clear();
         self.particle_of.clear();
-        for (i, &k) in kind.iter().enumerate() {
-            if k == Kind::Fluid {
-                self.row_of.push(self.particle_of.len() as i32);
-                self.particle_of.push(i as u32);
-            } else {
-                self.row_of.push(-1);
-            }
-        }
-        let m = self.particle_of.len();
-        anyhow::ensure!(m > 0, "the implicit viscous solve has no fluid particles");
         let (rank, size) = (self.session.rank(), self.session.size());
-        let local = m / size + usize::from(rank < m % size);
-        let first = (rank * (m / size) + rank.min(m % size)) as i32;
+        let (m, first, local) = match halo {
+            None => {
+                // Every rank holds every particle: the fluid in particle order,
+                // in equal blocks of rows.
+                for (i, &k) in kind.iter().enumerate() {
+                    if k == Kind::Fluid {
+                        self.row_of.push(self.particle_of.len() as i32);
+                        self.particle_of.push(i as u32);
+                    } else {
+                        self.row_of.push(-1);
+                    }
+                }
+                let m = self.particle_of.len();
+                let local = m / size + usize::from(rank < m % size);
+                let first = rank * (m / size) + rank.min(m % size);
+                self.particle_of.drain(..first);
+                self.particle_of.truncate(local);
+                (m, first, local)
+            }
+            Some(h) => {
+                self.particle_of
+                    .extend((0..h.owned as u32).filter(|&i| kind[i as usize] == Kind::Fluid));
+                let local = self.particle_of.len();
+                let mut counts = vec![0.0; size];
+                counts[rank] = local as f64;
+                self.session.allreduce_sum(&mut counts)?;
+                let first = counts[..rank].iter().sum::<f64>() as usize;
+                let m = counts.iter().sum::<f64>() as usize;
+                let mut rows = vec![-1.0; kind.len()];
+                for (k, &i) in self.particle_of.iter().enumerate() {
+                    rows[i as usize] = (first + k) as f64;
+                }
+                h.update(&mut rows)?;
+                self.row_of.extend(rows.iter().map(|&r| r as i32));
+                (m, first, local)
+            }
+        };
+        anyhow::ensure!(m > 0, "the implicit viscous solve has no fluid particles");
+        let first = first as i32;
         let owned = first..first + local as i32;
         self.rows.iter_mut().for_each(Vec::clear);
         self.rows.resize(local, Vec::new());
@@ -182,7 +214,7 @@ impl<'s> ImplicitViscous<'s> {
         let mut x = b.duplicate()?;
         let mut total: Option<SolveStats> = None;
         for c in 0..dim {
-            let owned_particle = |k: usize| self.particle_of[first as usize + k] as usize;
+            let owned_particle = |k: usize| self.particle_of[k] as usize;
             let rhs: Vec<f64> = (0..local).map(|k| u[owned_particle(k)][c] + known[k][c]).collect();
             let guess: Vec<f64> = (0..local).map(|k| u[owned_particle(k)][c]).collect();
             b.set_local(&rhs)?;
@@ -191,9 +223,29 @@ impl<'s> ImplicitViscous<'s> {
                 .ksp
                 .solve(&b, &mut x)
                 .with_context(|| format!("the implicit viscous solve (component {c}) failed"))?;
-            let all = x.gather_all()?;
-            for (r, &i) in self.particle_of.iter().enumerate() {
-                u[i as usize][c] = all[r];
+            match halo {
+                None => {
+                    // Every particle's new velocity on every rank.
+                    let all = x.gather_all()?;
+                    for (i, &r) in self.row_of.iter().enumerate() {
+                        if r >= 0 {
+                            u[i][c] = all[r as usize];
+                        }
+                    }
+                }
+                Some(h) => {
+                    let mine = x.to_local_vec()?;
+                    let mut field: Vec<f64> = u.iter().map(|v| v[c]).collect();
+                    for (k, &i) in self.particle_of.iter().enumerate() {
+                        field[i as usize] = mine[k];
+                    }
+                    h.update(&mut field)?;
+                    for (i, &r) in self.row_of.iter().enumerate() {
+                        if r >= 0 {
+                            u[i][c] = field[i];
+                        }
+                    }
+                }
             }
             total = Some(match total {
                 None => s,
