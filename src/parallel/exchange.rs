@@ -123,6 +123,28 @@ impl<'s> Halo<'s> {
         Ok(())
     }
 
+    /// Numbers the rows of a matrix divided among the ranks whose rows are
+    /// `rows` (particles this rank owns, in row order), rank after rank:
+    /// every particle of the state (owned, then halo) gets its row in
+    /// `row_of`, a halo particle's from its owner, −1 where there is none.
+    /// Returns the rows over all ranks and this rank's first.
+    pub fn number_rows(&self, session: &Session, rows: &[u32], row_of: &mut Vec<i32>) -> Result<(usize, usize)> {
+        let (rank, size) = (session.rank(), session.size());
+        let mut counts = vec![0.0; size];
+        counts[rank] = rows.len() as f64;
+        session.allreduce_sum(&mut counts)?;
+        let first = counts[..rank].iter().sum::<f64>() as usize;
+        let m = counts.iter().sum::<f64>() as usize;
+        let mut field = vec![-1.0; self.owned + self.len()];
+        for (k, &i) in rows.iter().enumerate() {
+            field[i as usize] = (first + k) as f64;
+        }
+        self.update(&mut field)?;
+        row_of.clear();
+        row_of.extend(field.iter().map(|&r| r as i32));
+        Ok((m, first))
+    }
+
     /// Copies the owners' values of a per-particle field to the halo
     /// entries (`field` has the owned particles first, then the halo).
     pub fn update(&self, field: &mut [f64]) -> Result<()> {

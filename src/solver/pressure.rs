@@ -218,19 +218,8 @@ impl<'s> PressureSolver<'s> {
                 // rows from their owners.
                 self.particle_of
                     .extend((0..h.owned as u32).filter(|&i| unknown[i as usize]));
-                let local = self.particle_of.len();
-                let mut counts = vec![0.0; size];
-                counts[rank] = local as f64;
-                self.session.allreduce_sum(&mut counts)?;
-                let first = counts[..rank].iter().sum::<f64>() as usize;
-                let m = counts.iter().sum::<f64>() as usize;
-                let mut rows = vec![-1.0; n];
-                for (k, &i) in self.particle_of.iter().enumerate() {
-                    rows[i as usize] = (first + k) as f64;
-                }
-                h.update(&mut rows)?;
-                self.row_of.extend(rows.iter().map(|&r| r as i32));
-                (m, first, local)
+                let (m, first) = h.number_rows(self.session, &self.particle_of, &mut self.row_of)?;
+                (m, first, self.particle_of.len())
             }
         };
         anyhow::ensure!(
