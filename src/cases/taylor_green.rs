@@ -33,9 +33,9 @@ impl CaseMetrics for Metrics {
         let (mut n, mut sum_mag_diff, mut sum_exact) = (0.0, 0.0, 0.0);
         for i in (0..s.len()).filter(|&i| s.kind[i] == Kind::Fluid) {
             let (x, u) = (s.x[i], s.u[i]);
-            let e = self.exact.velocity(x.x, x.y, t);
-            sum_mag_diff += (u.x.hypot(u.y) - e[0].hypot(e[1])).abs();
-            sum_exact += e[0].hypot(e[1]);
+            let (_, mag_diff, speed_e) = self.exact.speed_error(t, [x.x, x.y], [u.x, u.y]);
+            sum_mag_diff += mag_diff;
+            sum_exact += speed_e;
             n += 1.0;
         }
         Some(Tally {
@@ -78,7 +78,7 @@ impl CaseMetrics for Metrics {
             return vec![f64::NAN; 3];
         };
         let e = if n > 0.0 {
-            sum_mag_diff / n / (sum_exact / n)
+            TaylorGreen::l1_speed_error(n, sum_mag_diff, sum_exact)
         } else {
             f64::NAN
         };

@@ -75,6 +75,20 @@ impl TaylorGreen {
         2.0 * self.kinetic_energy_per_area(t)
     }
 
+    /// At a particle at `p` with velocity `v`, time `t`: the exact velocity,
+    /// `| |v| − |u_e| |` and `|u_e|`, the terms of the L1 speed error.
+    pub fn speed_error(&self, t: f64, p: [f64; 2], v: [f64; 2]) -> ([f64; 2], f64, f64) {
+        let e = self.velocity(p[0], p[1], t);
+        let speed_e = e[0].hypot(e[1]);
+        (e, (v[0].hypot(v[1]) - speed_e).abs(), speed_e)
+    }
+
+    /// PySPH's L1 speed error `mean| |v| − |u_e| | / mean|u_e|` from the
+    /// sums of [`TaylorGreen::speed_error`]'s terms over `n` particles.
+    pub fn l1_speed_error(n: f64, sum_mag_diff: f64, sum_exact: f64) -> f64 {
+        sum_mag_diff / n / (sum_exact / n)
+    }
+
     /// Velocity errors of particles at `positions` with `velocities` at time `t` (see [`VelocityErrors`]).
     /// Returns `None` for no particles or mismatched slices.
     pub fn velocity_errors(&self, t: f64, positions: &[[f64; 2]], velocities: &[[f64; 2]]) -> Option<VelocityErrors> {
@@ -85,11 +99,10 @@ impl TaylorGreen {
         let (mut sum_mag_diff, mut sum_vec_diff, mut sum_exact, mut max_speed, mut max_vec_diff) =
             (0.0, 0.0, 0.0, 0.0, 0.0);
         for (p, v) in positions.iter().zip(velocities) {
-            let e = self.velocity(p[0], p[1], t);
+            let (e, mag_diff, speed_e) = self.speed_error(t, *p, *v);
             let speed = v[0].hypot(v[1]);
-            let speed_e = e[0].hypot(e[1]);
             let diff = (v[0] - e[0]).hypot(v[1] - e[1]);
-            sum_mag_diff += (speed - speed_e).abs();
+            sum_mag_diff += mag_diff;
             sum_vec_diff += diff;
             sum_exact += speed_e;
             max_speed = f64::max(max_speed, speed);
@@ -98,7 +111,7 @@ impl TaylorGreen {
         let mean_exact = sum_exact / n;
         let decay = self.max_speed(t);
         Some(VelocityErrors {
-            l1_magnitude: sum_mag_diff / n / mean_exact,
+            l1_magnitude: Self::l1_speed_error(n, sum_mag_diff, sum_exact),
             linf_max_speed: (max_speed - decay).abs() / decay,
             l1_vector: sum_vec_diff / n / mean_exact,
             linf_vector: max_vec_diff / decay,
