@@ -239,12 +239,7 @@ impl<'s> Ksp<'s> {
         {
             return Ok(());
         }
-        let mut kt: *const c_char = std::ptr::null();
-        // SAFETY: valid KSP; the type string is owned by PETSc.
-        check("KSPGetType", unsafe { ffi::KSPGetType(self.raw, &mut kt) })?;
-        // SAFETY: NUL-terminated string owned by PETSc, read at once.
-        let cg = !kt.is_null() && unsafe { CStr::from_ptr(kt) }.to_bytes() == b"cg";
-        if cg {
+        if self.ksp_type()?.as_deref() == Some("cg") {
             // SAFETY: valid KSP; CG supports this norm with its default (left) preconditioning.
             check("KSPSetNormType", unsafe {
                 ffi::KSPSetNormType(self.raw, ffi::KSPNormType::KSP_NORM_UNPRECONDITIONED)
@@ -343,24 +338,28 @@ impl<'s> Ksp<'s> {
 
     /// "cg + hypre", the types in effect after the options were applied.
     pub fn describe(&self) -> Result<String> {
-        let mut kt: *const c_char = std::ptr::null();
         let mut pt: *const c_char = std::ptr::null();
         let mut pc: ffi::PC = std::ptr::null_mut();
-        // SAFETY: valid KSP; the type strings are owned by PETSc.
+        // SAFETY: valid KSP; the type string is owned by PETSc.
         unsafe {
-            check("KSPGetType", ffi::KSPGetType(self.raw, &mut kt))?;
             check("KSPGetPC", ffi::KSPGetPC(self.raw, &mut pc))?;
             check("PCGetType", ffi::PCGetType(pc, &mut pt))?;
         }
-        let s = |p: *const c_char| {
-            if p.is_null() {
-                "(unset)".to_string()
-            } else {
-                // SAFETY: NUL-terminated string owned by PETSc.
-                unsafe { CStr::from_ptr(p) }.to_string_lossy().into_owned()
-            }
-        };
-        Ok(format!("{}{} + {}", self.config.prefix, s(kt), s(pt)))
+        let unset = || "(unset)".to_string();
+        let pc_type = petsc_string(pt).unwrap_or_else(unset);
+        Ok(format!(
+            "{}{} + {pc_type}",
+            self.config.prefix,
+            self.ksp_type()?.unwrap_or_else(unset)
+        ))
+    }
+
+    /// The KSP's type, if one is set.
+    fn ksp_type(&self) -> Result<Option<String>> {
+        let mut kt: *const c_char = std::ptr::null();
+        // SAFETY: valid KSP; the type string is owned by PETSc.
+        check("KSPGetType", unsafe { ffi::KSPGetType(self.raw, &mut kt) })?;
+        Ok(petsc_string(kt))
     }
 
     pub fn session(&self) -> &'s Session {
@@ -375,6 +374,12 @@ impl Drop for Ksp<'_> {
             ffi::KSPDestroy(&mut self.raw);
         }
     }
+}
+
+/// A string PETSc owns (a type name), copied; `None` for a null pointer.
+fn petsc_string(p: *const c_char) -> Option<String> {
+    // SAFETY: a non-null pointer from PETSc is a NUL-terminated string it owns, read at once.
+    (!p.is_null()).then(|| unsafe { CStr::from_ptr(p) }.to_string_lossy().into_owned())
 }
 
 fn petsc_bool(b: bool) -> ffi::PetscBool {
