@@ -93,33 +93,56 @@ enum Command {
 
 /// Runs a command that needs PETSc: starts the session, reports options no
 /// solver read, and on any error in a parallel run aborts every rank.
-fn with_petsc(
-    petsc: &[String],
-    threads: Option<usize>,
-    f: impl FnOnce(&Session) -> anyhow::Result<()>,
-) -> anyhow::Result<()> {
-    let session = Session::init(petsc)?;
-    mpsph::threads::init(threads, session.size())?;
-    let result = f(&session);
-    if let Err(e) = &result {
-        let together = e.downcast_ref::<mpsph::parallel::Collective>().is_some()
-            || e.downcast_ref::<commands::run::Interrupted>().is_some();
-        if session.size() > 1 && !together {
-            mpsph::eprint_line(&format!("error (rank {}): {e:#}", session.rank()));
-            session.abort(1);
-        }
+fn with_petsc(petsc: &[String], threads: Option<usize>, f: impl FnOnce(&Session) -> anyhow::Result<()>) -> ExitCode {
+    let session = match Session::init(petsc) {
+        Ok(s) => s,
+        Err(e) => return report(&e.into()),
+    };
+    if let Err(e) = mpsph::threads::init(threads, session.size()) {
+        return report(&e);
     }
+    let code = match f(&session) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            let together = e.downcast_ref::<mpsph::parallel::Collective>().is_some()
+                || e.downcast_ref::<commands::run::Interrupted>().is_some();
+            if session.size() > 1 && !together {
+                mpsph::eprint_line(&format!("error (rank {}): {e:#}", session.rank()));
+                session.abort(1);
+            }
+            // Said before the barrier: once one rank has left with an error,
+            // mpirun ends the others, perhaps before they would have said it.
+            report(&e)
+        }
+    };
     if session.size() > 1 {
         // No rank leaves before rank 0 has written everything: mpirun ends the
         // whole job (SIGTERM, then SIGKILL) once one rank exits with an error.
-        session.barrier()?;
-    }
-    if session.rank() == 0 {
-        for o in session.unused_options()? {
-            eprintln!("WARNING: PETSc option `{o}` was given but never used (misspelt, or for a solver this run does not have)");
+        if let Err(e) = session.barrier() {
+            return report(&e.into());
         }
     }
-    result
+    if session.rank() == 0 {
+        match session.unused_options() {
+            Ok(left) => {
+                for o in left {
+                    eprintln!("WARNING: PETSc option `{o}` was given but never used (misspelt, or for a solver this run does not have)");
+                }
+            }
+            Err(e) => return report(&e.into()),
+        }
+    }
+    code
+}
+
+/// Prints `e` as the command's error and gives its exit code: 128 + the
+/// signal for a run a signal stopped, as a shell reports a job, else 1.
+fn report(e: &anyhow::Error) -> ExitCode {
+    mpsph::eprint_line(&format!("error: {e:#}"));
+    match e.downcast_ref::<commands::run::Interrupted>() {
+        Some(i) => ExitCode::from((128 + i.signal).clamp(0, 255) as u8),
+        None => ExitCode::FAILURE,
+    }
 }
 
 /// Started without a launcher (no `mpirun`), the process is an MPI singleton
@@ -150,8 +173,11 @@ fn main() -> ExitCode {
     tune_mpi_singleton();
     let cli = Cli::parse();
     let threads = cli.threads;
-    let one_rank = |f: &dyn Fn() -> anyhow::Result<()>| mpsph::threads::init(threads, 1).and_then(|_| f());
-    let result = match cli.command {
+    let one_rank = |f: &dyn Fn() -> anyhow::Result<()>| match mpsph::threads::init(threads, 1).and_then(|_| f()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => report(&e),
+    };
+    match cli.command {
         Command::Poisson { args, petsc } => with_petsc(&petsc, threads, |s| commands::poisson::run(s, &args)),
         Command::Run { args, petsc } => with_petsc(&petsc, threads, |s| commands::run::run(s, &args).map(|_| ())),
         Command::Kernels(args) => one_rank(&|| commands::kernels::run(&args)),
@@ -161,16 +187,5 @@ fn main() -> ExitCode {
         Command::Resolve { args, petsc } => with_petsc(&petsc, threads, |s| commands::resolve::run(s, &args)),
         Command::Stress(args) => one_rank(&|| commands::stress::run(&args)),
         Command::Variants(args) => one_rank(&|| commands::variants::run(&args)),
-    };
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            mpsph::eprint_line(&format!("error: {e:#}"));
-            // 128 + the signal, as a shell reports a job a signal stopped.
-            match e.downcast_ref::<commands::run::Interrupted>() {
-                Some(i) => ExitCode::from((128 + i.signal).clamp(0, 255) as u8),
-                None => ExitCode::FAILURE,
-            }
-        }
     }
 }
