@@ -15,7 +15,7 @@ use crate::pair_list::{PairKey, PairList};
 /// One interacting pair: `i < j`, `dx = x_j − x_i` (minimum image), `r = |dx| < radius`.
 /// `r` is not stored, it is computed where it is needed, the same bits as
 /// the search's own test ([`Pair::r`]); a [`PairList`] keeps not even `dx`
-/// (a 12-byte [`PairKey`] a pair, `dx` found again from the positions).
+/// (a 9-byte [`PairKey`] a pair, `dx` found again from the positions).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pair {
     pub i: u32,

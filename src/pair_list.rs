@@ -30,9 +30,12 @@ use std::sync::atomic::{AtomicI32, AtomicU64};
 pub const MIN_PARTICLES_PER_TASK: usize = 1024;
 
 /// A pair as the list keeps it: its particles, and how to find `dx` again
-/// from the positions the search saw, bit for bit (12 bytes; a [`Pair`] is
-/// 32, and a list holds 15 a particle in 2D, 60 in 3D).
+/// from the positions the search saw, bit for bit (9 bytes, packed: a
+/// [`Pair`] is 32, and a list holds 15 a particle in 2D, 60 in 3D, so the
+/// padding of an aligned key, 3 bytes, was 45 and 180 bytes a particle).
+/// Its fields are read by value (a packed field has no reference).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[repr(C, packed)]
 pub struct PairKey {
     pub i: u32,
     pub j: u32,
@@ -946,12 +949,12 @@ mod tests {
         }
     }
 
-    /// A list keeps 12-byte keys and finds each pair's `dx` again from the
+    /// A list keeps 9-byte keys and finds each pair's `dx` again from the
     /// positions: the very pairs of the search, bit for bit, in its order,
     /// across periodic seams too (2D and 3D, periodic or walled).
     #[test]
     fn the_kept_keys_give_the_search_s_own_pairs_bit_for_bit() {
-        assert_eq!(std::mem::size_of::<PairKey>(), 12);
+        assert_eq!(std::mem::size_of::<PairKey>(), 9);
         for (dim, periodic, n, r) in [
             (Dim::Two, [true, true, false], 20_000, 0.031),
             (Dim::Two, [false, true, false], 5_000, 0.09),
