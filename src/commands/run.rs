@@ -475,7 +475,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         (t_good, step_good) = (t, step);
         let t_step = Instant::now();
         let stepped = match ranks.as_mut() {
-            None => solver.step(&mut state, dt),
+            None => solver.step_after(&last_good, &mut state, dt),
             Some(rk) => step_on_ranks(session, &mut solver, rk, &mut state, dt),
         };
         let rep = match stepped {

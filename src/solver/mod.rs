@@ -155,6 +155,8 @@ pub struct Projection<'s> {
     /// `Π` of every particle, and its known values (free surface) for the PPE.
     pi: Vec<f64>,
     known: Vec<f64>,
+    /// `r^n` and `u^n` of the step (eqs. 10, 11), unless the caller keeps
+    /// them ([`Projection::step_after`]); `u^n` only where a stage reads it.
     x_old: Vec<Vec3>,
     u_old: Vec<Vec3>,
     ratio: Vec<f64>,
@@ -398,10 +400,35 @@ impl<'s> Projection<'s> {
         self.step_on(state, dt, None)
     }
 
+    /// As [`Projection::step`], reading `r^n` and `u^n` from `before`, a copy
+    /// of `state` as it is on entry that the caller keeps anyway (a run's last
+    /// good state): the step keeps no copy of its own (48 bytes a particle).
+    pub fn step_after(&mut self, before: &Particles, state: &mut Particles, dt: f64) -> Result<StepReport> {
+        anyhow::ensure!(
+            before.len() == state.len(),
+            "Projection::step_after: the state before the step has {} particles, the state {}",
+            before.len(),
+            state.len()
+        );
+        debug_assert!(before.x == state.x && before.u == state.u);
+        self.step_with(state, dt, None, Some(before))
+    }
+
     /// One step of the particles divided among ranks: `state` holds this
     /// rank's particles and then `halo`'s (see `crate::parallel`); the owned
     /// ones come out right, the halo's are dropped after.
     pub fn step_on(&mut self, state: &mut Particles, dt: f64, halo: Option<&Halo<'_>>) -> Result<StepReport> {
+        self.step_with(state, dt, halo, None)
+    }
+
+    /// The step, `r^n, u^n` read from `before` if given, else copied first.
+    fn step_with(
+        &mut self,
+        state: &mut Particles,
+        dt: f64,
+        halo: Option<&Halo<'_>>,
+        before: Option<&Particles>,
+    ) -> Result<StepReport> {
         let n = state.len();
         let owned = halo.map_or(n, |h| h.owned);
         self.resize(n);
@@ -410,8 +437,14 @@ impl<'s> Projection<'s> {
 
         // 1. Advect (eq. 6): r* = r^n + Δt u^n; neighbours at r*.
         let t = Instant::now();
-        self.x_old.clone_from(&state.x);
-        self.u_old.clone_from(&state.u);
+        let cn = self.scene.time.positions == Positions::CrankNicolson;
+        let wall_velocities = self.stages.viscous && self.stages.walls;
+        if before.is_none() {
+            self.x_old.clone_from(&state.x);
+            if cn || wall_velocities {
+                self.u_old.clone_from(&state.u);
+            }
+        }
         {
             let (u, kind) = (&state.u, &state.kind);
             par_for_each(&mut state.x, |i, x| {
@@ -476,13 +509,13 @@ impl<'s> Projection<'s> {
 
         // 3. Viscosity and body force (eq. 7): u* = u^n + Δt (ν ∇²u + g), explicit or implicit.
         let t = Instant::now();
-        if self.stages.viscous && self.stages.walls {
+        if wall_velocities {
             self.runs.wall_velocities += 1;
             let (cells, kind, x, u_old, re) = (
                 &self.cells,
                 &state.kind,
                 &state.x,
-                &self.u_old,
+                before.map_or(&self.u_old[..], |b| &b.u[..]),
                 self.disc.density_radius,
             );
             stages::mirror_wall_velocities(&self.walls, self.l0, kind, x, &mut state.u, |point| {
@@ -777,8 +810,8 @@ impl<'s> Projection<'s> {
             }
         }
         // 7. Positions: eq. (10) r^{n+1} = r^n + Δt u^{n+1}, or eq. (11).
-        let cn = self.scene.time.positions == Positions::CrankNicolson;
-        let (kind, grad, x_old, u_old) = (&state.kind, &self.grad, &self.x_old, &self.u_old);
+        let (kind, grad) = (&state.kind, &self.grad);
+        let (x_old, u_old) = before.map_or((&self.x_old[..], &self.u_old[..]), |b| (&b.x[..], &b.u[..]));
         (&mut state.u[..], &mut state.x[..])
             .into_par_iter()
             .with_min_len(MIN_PARTICLES_PER_TASK)
