@@ -51,6 +51,7 @@ fn cell_order_of(x: &[mpsph::geometry::Vec3], h: f64) -> Vec<usize> {
 }
 
 fn main() {
+    mpsph::memory::restore_allocator();
     let session = Session::init(&[]).expect("PETSc");
     mpsph::threads::init(None, session.size()).expect("threads");
     let filter = std::env::var("MPSPH_BENCH_FILTER").unwrap_or_default();

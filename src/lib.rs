@@ -6,6 +6,7 @@ pub mod cases;
 pub mod commands;
 pub mod geometry;
 pub mod kernels;
+pub mod memory;
 pub mod neighbours;
 pub mod operators;
 pub mod output;

@@ -170,6 +170,7 @@ fn tune_mpi_singleton() {
 
 fn main() -> ExitCode {
     mpsph::mark_process_start();
+    mpsph::memory::restore_allocator();
     tune_mpi_singleton();
     let cli = Cli::parse();
     let threads = cli.threads;
