@@ -21,6 +21,7 @@ pub mod scene;
 pub mod solver;
 pub mod study;
 pub mod threads;
+pub mod workspace;
 
 /// The process's start, as early as `main` can take it (see [`process_seconds`]).
 static PROCESS_START: std::sync::OnceLock<std::time::Instant> = std::sync::OnceLock::new();

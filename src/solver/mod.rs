@@ -37,6 +37,7 @@ use crate::petsc::Session;
 use crate::scene::{
     Gradient, GradientCorrection, GravityForm, Positions, Scene, Setup, Source, ViscousLimit, WallModel, WallRows,
 };
+use crate::workspace::Workspace;
 use anyhow::{bail, Result};
 use free_surface::{SurfaceCounts, SurfaceDetector};
 use nalgebra::Matrix3;
@@ -174,11 +175,10 @@ pub struct Projection<'s> {
     unknown: Vec<bool>,
     comp: Vec<f64>,
     lap: Vec<f64>,
-    grad: Vec<Vec3>,
-    shift: Vec<Vec3>,
-    scratch: Vec<Vec3>,
-    /// `(∇C, near the surface)` of shifting.
-    shift_scratch: Vec<(Vec3, bool)>,
+    /// The stages' scratch, one stage at a time: the PPE's row sums, the
+    /// correction's `∇P`, shifting's `(∇C, near the surface)`, `δr` and
+    /// `(δr·∇)u`, the explicit viscous `∇²u`.
+    work: Workspace,
     pmin: Vec<f64>,
     /// `M_i⁻¹` of the renormalised operators, where the scene asks for them.
     corr: Vec<Matrix3<f64>>,
@@ -301,10 +301,7 @@ impl<'s> Projection<'s> {
             unknown: Vec::new(),
             comp: Vec::new(),
             lap: Vec::new(),
-            grad: Vec::new(),
-            shift: Vec::new(),
-            scratch: Vec::new(),
-            shift_scratch: Vec::new(),
+            work: Workspace::default(),
             pmin: Vec::new(),
             corr: Vec::new(),
             tensor: Vec::new(),
@@ -360,14 +357,8 @@ impl<'s> Projection<'s> {
                 *v = Vec::new();
             }
         }
-        for v in [&mut self.grad, &mut self.shift, &mut self.scratch] {
-            v.resize(n, Vec3::zeros());
-        }
         self.count.resize(n, 0);
         self.unknown.resize(n, false);
-        if self.stages.shifting {
-            self.shift_scratch.resize(n, (Vec3::zeros(), false));
-        }
         if self.stages.correction {
             self.corr.resize(n, Matrix3::identity());
         }
@@ -691,6 +682,7 @@ impl<'s> Projection<'s> {
                 diag,
                 ids: &state.id,
                 halo,
+                work: &mut self.work,
             },
             self.disc.ops.as_ref(),
             &mut self.pi,
@@ -742,24 +734,26 @@ impl<'s> Projection<'s> {
                 }
             });
         }
+        // ∇P of the correction, in the stages' scratch.
+        let [grad] = self.work.lend([n], Vec3::zeros());
         match pc.gradient {
             Gradient::Pmin | Gradient::Difference => {
-                operators::gradient(ppairs, &self.pi, ops, &mut self.grad);
-                mirror::add_gradient(&self.images, &self.pi, ops, &mut self.grad);
+                operators::gradient(ppairs, &self.pi, ops, grad);
+                mirror::add_gradient(&self.images, &self.pi, ops, grad);
                 if pc.gradient == Gradient::Pmin {
                     // Koshizuka's repulsion relative to the least pressure P (not Π)
                     // nearby: P = 0 at the surface, where Π varies with height.
                     operators::local_minimum(ppairs, &state.p, ops.grad_radius(), &mut self.pmin);
                     mirror::min_over_images(&self.images, &state.p, ops.grad_radius(), &mut self.pmin);
-                    operators::add_pmin_term(ppairs, &state.p, ops, &self.pmin, &mut self.grad);
-                    mirror::add_pmin_term(&self.images, &state.p, ops, &self.pmin, &mut self.grad);
+                    operators::add_pmin_term(ppairs, &state.p, ops, &self.pmin, grad);
+                    mirror::add_pmin_term(&self.images, &state.p, ops, &self.pmin, grad);
                 }
             }
             Gradient::Cmps => {
                 operators::local_minimum(ppairs, &self.pi, ops.grad_radius(), &mut self.pmin);
                 mirror::min_over_images(&self.images, &self.pi, ops.grad_radius(), &mut self.pmin);
-                operators::cmps_gradient(ppairs, &self.pi, ops, &self.pmin, &mut self.grad);
-                mirror::add_cmps_gradient(&self.images, &self.pi, ops, &self.pmin, &mut self.grad);
+                operators::cmps_gradient(ppairs, &self.pi, ops, &self.pmin, grad);
+                mirror::add_cmps_gradient(&self.images, &self.pi, ops, &self.pmin, grad);
             }
             Gradient::Symmetric => {
                 // Monaghan's form with ρ_i = ρ0 n_i/n0 and m = ρ0 V0.
@@ -769,16 +763,16 @@ impl<'s> Projection<'s> {
                     *c = rho * r;
                 }
                 let (mass, dens) = (&self.lap, &self.comp);
-                operators::symmetric_gradient(ppairs, &self.pi, mass, dens, self.disc.ops.as_ref(), &mut self.grad)
+                operators::symmetric_gradient(ppairs, &self.pi, mass, dens, self.disc.ops.as_ref(), grad)
             }
         }
         if self.stages.correction && pc.gradient != Gradient::Symmetric {
-            for (g, m) in self.grad.iter_mut().zip(&self.corr) {
+            for (g, m) in grad.iter_mut().zip(&self.corr) {
                 *g = m * *g;
             }
             if self.stages.lsmps && pc.gradient == Gradient::Difference {
                 let (r, a) = (&self.ls_rows, &mut self.ls_acc);
-                lsmps::lsmps_gradient(ppairs, &self.pi, self.disc.ops.as_ref(), r, a, &mut self.grad);
+                lsmps::lsmps_gradient(ppairs, &self.pi, self.disc.ops.as_ref(), r, a, grad);
             }
         }
         let g_pi = self.gravity_in_pressure;
@@ -793,7 +787,7 @@ impl<'s> Projection<'s> {
             operators::moment_matrices(ppairs, ops, self.domain.dim, &mut self.tensor);
             mirror::add_moment(&self.images, ops, &mut self.tensor);
             let dim = self.domain.dim;
-            for i in 0..n {
+            for (i, g) in grad.iter_mut().enumerate() {
                 if state.free_surface[i] && state.kind[i] == Kind::Fluid {
                     let inv = if pc.surface_correction {
                         operators::bounded_inverse(&self.tensor[i], dim, 0.25)
@@ -805,12 +799,12 @@ impl<'s> Projection<'s> {
                         m[(2, 2)] = 1.0;
                     }
                     let missing = (Matrix3::identity() - inv * m) * g_pi;
-                    self.grad[i] = inv * self.grad[i] - rho * missing;
+                    *g = inv * *g - rho * missing;
                 }
             }
         }
         // 7. Positions: eq. (10) r^{n+1} = r^n + Δt u^{n+1}, or eq. (11).
-        let (kind, grad) = (&state.kind, &self.grad);
+        let (kind, grad) = (&state.kind, &*grad);
         let (x_old, u_old) = before.map_or((&self.x_old[..], &self.u_old[..]), |b| (&b.x[..], &b.u[..]));
         (&mut state.u[..], &mut state.x[..])
             .into_par_iter()
@@ -834,6 +828,7 @@ impl<'s> Projection<'s> {
             let re = self.disc.radius;
             let dcoef = sh.coefficient * re * u_max * dt;
             let fs = self.stages.free_surface.then_some(&state.free_surface[..]);
+            let (grad_c, [shift, du]) = self.work.lend_two((n, (Vec3::zeros(), false)), ([n, n], Vec3::zeros()));
             stages::shifting(
                 self.pairs.all(),
                 self.disc.ops.as_ref(),
@@ -843,13 +838,12 @@ impl<'s> Projection<'s> {
                     d: dcoef,
                     max: 0.2 * self.l0,
                 },
-                &mut self.shift_scratch,
-                &mut self.shift,
+                grad_c,
+                shift,
             );
             // The positions first: δr is then free to hold what the velocity
             // correction contracts with (the list keeps its own positions).
             let kind = &state.kind;
-            let shift = &self.shift;
             par_for_each(&mut state.x, |i, x| {
                 if kind[i] == Kind::Fluid {
                     *x += shift[i];
@@ -858,16 +852,10 @@ impl<'s> Projection<'s> {
             if self.stages.correction {
                 // With renormalisation, (δr·∇)u = (M⁻ᵀ δr)·(plain gradient of u).
                 let corr = &self.corr;
-                par_for_each(&mut self.shift, |i, dr| *dr = corr[i].transpose() * *dr);
+                par_for_each(shift, |i, dr| *dr = corr[i].transpose() * *dr);
             }
-            stages::shift_velocity(
-                ppairs,
-                self.disc.ops.as_ref(),
-                d,
-                (&state.u, &self.shift),
-                &mut self.scratch,
-            );
-            let du = &self.scratch;
+            stages::shift_velocity(ppairs, self.disc.ops.as_ref(), d, (&state.u, shift), du);
+            let du = &*du;
             par_for_each(&mut state.u, |i, u| {
                 if kind[i] == Kind::Fluid {
                     *u += du[i];
@@ -943,8 +931,9 @@ impl<'s> Projection<'s> {
         for _ in 0..m {
             if !self.stages.lsmps {
                 // All components in one pass, each with the bits of the scalar Laplacian.
-                operators::vector_laplacian(self.pairs.all(), &state.u, self.disc.ops.as_ref(), &mut self.scratch);
-                let (kind, lap) = (&state.kind, &self.scratch);
+                let [lap] = self.work.lend([state.len()], Vec3::zeros());
+                operators::vector_laplacian(self.pairs.all(), &state.u, self.disc.ops.as_ref(), lap);
+                let (kind, lap) = (&state.kind, &*lap);
                 par_for_each(&mut state.u, |i, u| {
                     if kind[i] == Kind::Fluid {
                         for k in 0..d {

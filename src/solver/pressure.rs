@@ -16,6 +16,7 @@ use crate::operators::{Factors, PairCoefficients};
 use crate::pair_list::{as_atomic_f64, as_atomic_i32, PairView, Radial, MIN_PARTICLES_PER_TASK};
 use crate::parallel::Halo;
 use crate::petsc::{ArrayBin, Ksp, KspConfig, Matrix, NullSpace, Session, SolveStats};
+use crate::workspace::Workspace;
 use anyhow::{Context, Result};
 use rayon::prelude::*;
 use std::path::PathBuf;
@@ -74,7 +75,6 @@ pub struct PpeReport {
 
 /// One pressure Poisson system: `⟨∇²φ⟩_i = s_i` for the unknown particles,
 /// `φ_j` given for the others.
-#[derive(Clone, Copy)]
 pub struct PpeSystem<'a> {
     /// The pairs of the Laplacian.
     pub pairs: PairView<'a>,
@@ -93,6 +93,8 @@ pub struct PpeSystem<'a> {
     /// Particles divided among ranks: the first `halo.owned` are this rank's,
     /// the rest its halo. Without one, every rank holds every particle.
     pub halo: Option<&'a Halo<'a>>,
+    /// Where the rows' sums are kept while the matrix is built.
+    pub work: &'a mut Workspace,
 }
 
 pub struct PressureSolver<'s> {
@@ -106,9 +108,6 @@ pub struct PressureSolver<'s> {
     row_of: Vec<i32>,
     /// This rank's rows → particle.
     particle_of: Vec<u32>,
-    /// Per particle: its row's sums while the matrix is built, in three
-    /// parts (own strip, the strip before, strip 0; see `PairList`).
-    sums: [Vec<RowSums>; 3],
     /// The rows' entries before they are merged, then closed up and moved
     /// into the step's matrix (empty between solves); taken from `bin`,
     /// where the matrix before last left its arrays.
@@ -154,7 +153,6 @@ impl<'s> PressureSolver<'s> {
             policy,
             row_of: Vec::new(),
             particle_of: Vec::new(),
-            sums: Default::default(),
             entry_cols: Vec::new(),
             entry_vals: Vec::new(),
             bin: ArrayBin::default(),
@@ -190,6 +188,7 @@ impl<'s> PressureSolver<'s> {
             diag,
             ids,
             halo,
+            work,
         } = system;
         let t0 = std::time::Instant::now();
         let n = unknown.len();
@@ -235,13 +234,9 @@ impl<'s> PressureSolver<'s> {
         // (`PairList`); each part fills its own stretch of the row.
         let row_of = &self.row_of;
         let own = |r: i32| owned.contains(&r);
-        let [mine, next, wrap] = &mut self.sums;
         let parts = if pairs.strip_count() > 1 { n } else { 0 };
         let wraps = if parts > 0 { pairs.wrap_len() } else { 0 };
-        for (v, len) in [(&mut *mine, n), (&mut *next, parts), (&mut *wrap, wraps)] {
-            v.clear();
-            v.resize(len, RowSums::default());
-        }
+        let [mine, next, wrap] = work.lend([n, parts, wraps], RowSums::default());
         // Entries per row, and whether any pair joins an unknown and a known value.
         pairs.for_each_key_split(mine, [next, wrap], |i, j, si: &mut RowSums, sj| {
             let (ri, rj) = (row_of[i as usize], row_of[j as usize]);

@@ -1,0 +1,125 @@
+//! Memory that the stages of a step borrow one after another.
+//!
+//! A stage's per-particle scratch (the PPE's row sums, shifting's `∇C`,
+//! `δr` and `(δr·∇)u`, the explicit viscous Laplacian) is dead outside the
+//! stage. Kept as arrays of their own, each stage's scratch stayed resident
+//! for the whole run, all of them at once: 64 to 80 bytes a particle each in
+//! 2D (issue 10). Lent from one [`Workspace`], they share the memory of the
+//! largest.
+
+use crate::pair_list::MIN_PARTICLES_PER_TASK;
+use rayon::prelude::*;
+use std::mem::{align_of, size_of, MaybeUninit};
+
+/// Words lent as typed slices, to one borrower at a time (`&mut`).
+#[derive(Debug, Default)]
+pub struct Workspace {
+    words: Vec<u64>,
+}
+
+impl Workspace {
+    /// `K` slices of `lens[k]` values of `T`, each value set to `init`.
+    pub fn lend<T: Copy + Send + Sync, const K: usize>(&mut self, lens: [usize; K], init: T) -> [&mut [T]; K] {
+        let total: usize = lens.iter().sum();
+        let all = self.uninit::<T>(0, total);
+        let mut rest = init_all(all, init);
+        lens.map(|n| {
+            let (a, b) = std::mem::take(&mut rest).split_at_mut(n);
+            rest = b;
+            a
+        })
+    }
+
+    /// `na` values of `A` set to `a`, then `K` slices of `lens[k]` values
+    /// of `B` set to `b`, side by side in the same words.
+    pub fn lend_two<A: Copy + Send + Sync, B: Copy + Send + Sync, const K: usize>(
+        &mut self,
+        (na, a): (usize, A),
+        (lens, b): ([usize; K], B),
+    ) -> (&mut [A], [&mut [B]; K]) {
+        // B's values start at the first word after A's.
+        let a_words = (na * size_of::<A>()).div_ceil(8);
+        let total: usize = lens.iter().sum();
+        let b_words = (total * size_of::<B>()).div_ceil(8);
+        self.grow(a_words + b_words);
+        let (wa, wb) = self.words.split_at_mut(a_words);
+        let first = init_all(as_uninit::<A>(wa, na), a);
+        let mut rest = init_all(as_uninit::<B>(wb, total), b);
+        let slices = lens.map(|n| {
+            let (x, y) = std::mem::take(&mut rest).split_at_mut(n);
+            rest = y;
+            x
+        });
+        (first, slices)
+    }
+
+    /// The bytes it holds (its high-water mark).
+    pub fn bytes(&self) -> usize {
+        self.words.len() * 8
+    }
+
+    /// Room for `n` values of `T` from word `at`, not yet initialised.
+    fn uninit<T>(&mut self, at: usize, n: usize) -> &mut [MaybeUninit<T>] {
+        self.grow(at + (n * size_of::<T>()).div_ceil(8));
+        as_uninit::<T>(&mut self.words[at..], n)
+    }
+
+    /// At least `words` words. Grown exactly: doubling would keep up to
+    /// twice the largest stage's need for the rest of the run.
+    fn grow(&mut self, words: usize) {
+        if self.words.len() < words {
+            self.words.reserve_exact(words - self.words.len());
+            self.words.resize(words, 0);
+        }
+    }
+}
+
+/// The first `n` values of `T` that fit in `words`, as uninitialised.
+fn as_uninit<T>(words: &mut [u64], n: usize) -> &mut [MaybeUninit<T>] {
+    assert!(align_of::<T>() <= align_of::<u64>() && n * size_of::<T>() <= words.len() * 8);
+    // SAFETY: the words hold n values of T (asserted), aligned for T (a u64's
+    // alignment suffices, asserted), borrowed exclusively for the result's
+    // lifetime; as MaybeUninit nothing is assumed of their bytes.
+    unsafe { std::slice::from_raw_parts_mut(words.as_mut_ptr().cast::<MaybeUninit<T>>(), n) }
+}
+
+/// Every value set to `init`, on every core; then the slice as `T`s.
+fn init_all<T: Copy + Send + Sync>(s: &mut [MaybeUninit<T>], init: T) -> &mut [T] {
+    s.par_iter_mut().with_min_len(MIN_PARTICLES_PER_TASK).for_each(|v| {
+        v.write(init);
+    });
+    // SAFETY: every value was written just above; T is Copy (nothing to drop).
+    unsafe { &mut *(s as *mut [MaybeUninit<T>] as *mut [T]) }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Slices lent one after another share the words, start from their
+    /// initial values whatever the last borrower left, and do not overlap.
+    #[test]
+    fn lent_slices_share_the_words_and_start_afresh() {
+        let mut w = Workspace::default();
+        {
+            let [a, b] = w.lend([3, 5], 7.5f64);
+            assert_eq!((a.len(), b.len()), (3, 5));
+            a.fill(-1.0);
+            assert!(b.iter().all(|&x| x == 7.5));
+            b[4] = 9.0;
+        }
+        assert_eq!(w.bytes(), 64);
+        {
+            // A type with a bool: its bytes must be valid, whatever was there.
+            let (a, [b, c]) = w.lend_two((3, (1.0f64, true)), ([2, 2], 0u32));
+            assert!(a.iter().all(|&x| x == (1.0, true)));
+            assert!(b.iter().chain(c.iter()).all(|&x| x == 0));
+            c[1] = 4;
+            assert_eq!((b[1], c[1]), (0, 4));
+        }
+        // 3 × 16 bytes, then 4 × 4: 8 words.
+        assert_eq!(w.bytes(), 64);
+        let [a] = w.lend([8], 0.0f64);
+        assert!(a.iter().all(|&x| x == 0.0));
+    }
+}
