@@ -18,12 +18,6 @@ impl Metrics {
             umax: Vec::new(),
         }
     }
-    fn fluid(s: &Particles) -> (Vec<[f64; 2]>, Vec<[f64; 2]>) {
-        let f = |i: &usize| s.kind[*i] == Kind::Fluid;
-        let x = (0..s.len()).filter(f).map(|i| [s.x[i].x, s.x[i].y]).collect();
-        let u = (0..s.len()).filter(f).map(|i| [s.u[i].x, s.u[i].y]).collect();
-        (x, u)
-    }
 }
 
 impl CaseMetrics for Metrics {
@@ -47,14 +41,19 @@ impl CaseMetrics for Metrics {
         self.umax.push((t, self.totals(t, on).maxima[0]));
     }
     fn summary(&self, t: f64, s: &Particles) -> serde_json::Value {
-        let (x, u) = Self::fluid(s);
-        let e = self.exact.velocity_errors(t, &x, &u);
+        // The fluid particles as they are: no copy (at 10⁶ particles a copy
+        // of them was the run's peak memory, 48 bytes a particle).
+        let fluid = || (0..s.len()).filter(|&i| s.kind[i] == Kind::Fluid);
+        let xy = |i: usize| [s.x[i].x, s.x[i].y];
+        let e = self
+            .exact
+            .velocity_errors_of(t, fluid().map(|i| (xy(i), [s.u[i].x, s.u[i].y])));
         let rate = fit_decay_rate(&self.umax, DecayQuantity::MaxSpeed);
         // Pressure up to a constant: compare after removing the mean.
-        let fluid: Vec<usize> = (0..s.len()).filter(|&i| s.kind[i] == Kind::Fluid).collect();
-        let mean = fluid.iter().map(|&i| s.p[i]).sum::<f64>() / fluid.len().max(1) as f64;
-        let p: Vec<f64> = fluid.iter().map(|&i| s.p[i] - mean).collect();
-        let p_err = self.exact.pressure_l1_error(t, &x, &p);
+        let mean = fluid().map(|i| s.p[i]).sum::<f64>() / fluid().count().max(1) as f64;
+        let p_err = self
+            .exact
+            .pressure_l1_error_of(t, fluid().map(|i| (xy(i), s.p[i] - mean)));
         let b = self.exact.decay_rate();
         serde_json::json!({
             "l1_speed_error": e.map(|e| e.l1_magnitude),

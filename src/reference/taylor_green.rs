@@ -92,14 +92,25 @@ impl TaylorGreen {
     /// Velocity errors of particles at `positions` with `velocities` at time `t` (see [`VelocityErrors`]).
     /// Returns `None` for no particles or mismatched slices.
     pub fn velocity_errors(&self, t: f64, positions: &[[f64; 2]], velocities: &[[f64; 2]]) -> Option<VelocityErrors> {
-        if positions.is_empty() || positions.len() != velocities.len() {
+        if positions.len() != velocities.len() {
             return None;
         }
-        let n = positions.len() as f64;
+        self.velocity_errors_of(t, positions.iter().copied().zip(velocities.iter().copied()))
+    }
+
+    /// [`TaylorGreen::velocity_errors`] of `(position, velocity)` pairs as they
+    /// come (no copy of a run's particles); `None` for none.
+    pub fn velocity_errors_of(
+        &self,
+        t: f64,
+        particles: impl IntoIterator<Item = ([f64; 2], [f64; 2])>,
+    ) -> Option<VelocityErrors> {
+        let mut n = 0usize;
         let (mut sum_mag_diff, mut sum_vec_diff, mut sum_exact, mut max_speed, mut max_vec_diff) =
             (0.0, 0.0, 0.0, 0.0, 0.0);
-        for (p, v) in positions.iter().zip(velocities) {
-            let (e, mag_diff, speed_e) = self.speed_error(t, *p, *v);
+        for (p, v) in particles {
+            n += 1;
+            let (e, mag_diff, speed_e) = self.speed_error(t, p, v);
             let speed = v[0].hypot(v[1]);
             let diff = (v[0] - e[0]).hypot(v[1] - e[1]);
             sum_mag_diff += mag_diff;
@@ -108,6 +119,10 @@ impl TaylorGreen {
             max_speed = f64::max(max_speed, speed);
             max_vec_diff = f64::max(max_vec_diff, diff);
         }
+        if n == 0 {
+            return None;
+        }
+        let n = n as f64;
         let mean_exact = sum_exact / n;
         let decay = self.max_speed(t);
         Some(VelocityErrors {
@@ -122,16 +137,23 @@ impl TaylorGreen {
     /// replaces `p` by `p − p_avg` with a neighbour-averaged `p_avg` (EDAC); that shift is the caller's:
     /// pass the pressures as they should be compared. `None` for no particles or mismatched slices.
     pub fn pressure_l1_error(&self, t: f64, positions: &[[f64; 2]], pressures: &[f64]) -> Option<f64> {
-        if positions.is_empty() || positions.len() != pressures.len() {
+        if positions.len() != pressures.len() {
             return None;
         }
-        let (mut sum, mut max_exact) = (0.0, 0.0);
-        for (x, p) in positions.iter().zip(pressures) {
+        self.pressure_l1_error_of(t, positions.iter().copied().zip(pressures.iter().copied()))
+    }
+
+    /// [`TaylorGreen::pressure_l1_error`] of `(position, pressure)` pairs as
+    /// they come; `None` for none.
+    pub fn pressure_l1_error_of(&self, t: f64, particles: impl IntoIterator<Item = ([f64; 2], f64)>) -> Option<f64> {
+        let (mut n, mut sum, mut max_exact) = (0usize, 0.0, 0.0);
+        for (x, p) in particles {
+            n += 1;
             let e = self.pressure(x[0], x[1], t);
             sum += (p - e).abs();
             max_exact = f64::max(max_exact, e.abs());
         }
-        Some(sum / positions.len() as f64 / max_exact)
+        (n > 0).then(|| sum / n as f64 / max_exact)
     }
 }
 
