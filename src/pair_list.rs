@@ -457,6 +457,13 @@ pub struct PairView<'a> {
 }
 
 impl<'a> PairView<'a> {
+    /// Frees the list's room for spills (grown again by the next loop that
+    /// spills): for a stretch of the step with no pair loop and much else
+    /// alive, the PPE's solve.
+    pub fn release_scratch(&self) {
+        *self.list.scratch.0.lock().unwrap_or_else(|e| e.into_inner()) = Vec::new();
+    }
+
     /// Strips (1 when the loops run serially).
     pub fn strip_count(&self) -> usize {
         self.list.strip_count()

@@ -53,7 +53,13 @@ impl Workspace {
         (first, slices)
     }
 
-    /// The bytes it holds (its high-water mark).
+    /// Frees the words (the next `lend` allocates again): for a stretch of
+    /// the step with no stage scratch and much else alive, the PPE's solve.
+    pub fn release(&mut self) {
+        self.words = Vec::new();
+    }
+
+    /// The bytes it holds (its high-water mark since the last release).
     pub fn bytes(&self) -> usize {
         self.words.len() * 8
     }

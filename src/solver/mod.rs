@@ -170,11 +170,8 @@ pub struct Projection<'s> {
     density_scratch: Vec<(f64, u32)>,
     /// Free-surface detection, in scenes with a free surface.
     surface: Option<SurfaceDetector>,
-    div: Vec<f64>,
     source: Vec<f64>,
     unknown: Vec<bool>,
-    comp: Vec<f64>,
-    lap: Vec<f64>,
     /// The stages' scratch, one stage at a time: the PPE's row sums, the
     /// correction's `∇P`, shifting's `(∇C, near the surface)`, `δr` and
     /// `(δr·∇)u`, the explicit viscous `∇²u`.
@@ -296,11 +293,8 @@ impl<'s> Projection<'s> {
             count: Vec::new(),
             density_scratch: Vec::new(),
             surface,
-            div: Vec::new(),
             source: Vec::new(),
             unknown: Vec::new(),
-            comp: Vec::new(),
-            lap: Vec::new(),
             work: Workspace::default(),
             pmin: Vec::new(),
             corr: Vec::new(),
@@ -335,13 +329,7 @@ impl<'s> Projection<'s> {
     }
 
     fn resize(&mut self, n: usize) {
-        for v in [
-            &mut self.ratio,
-            &mut self.div,
-            &mut self.source,
-            &mut self.comp,
-            &mut self.lap,
-        ] {
+        for v in [&mut self.ratio, &mut self.source] {
             v.resize(n, 0.0);
         }
         // The arrays of one source or one gradient only, where the scene uses it.
@@ -597,24 +585,19 @@ impl<'s> Projection<'s> {
         let ppairs = self.pairs.leading();
         let pc = &self.scene.pressure;
         let needs_div = matches!(pc.source, Source::Divergence | Source::Mixed);
+        // ∇·u* in the stages' scratch, zero where the source does not read it.
+        let [div] = self.work.lend([n], 0.0);
         if needs_div {
             if self.stages.correction {
                 let (c, t) = (&self.corr, &mut self.tensor);
-                operators::corrected_divergence(
-                    ppairs,
-                    &state.u,
-                    (self.disc.ops.as_ref(), self.domain.dim),
-                    c,
-                    t,
-                    &mut self.div,
-                );
+                operators::corrected_divergence(ppairs, &state.u, (self.disc.ops.as_ref(), self.domain.dim), c, t, div);
                 if self.stages.lsmps {
                     let (r, a) = (&self.ls_rows, &mut self.ls_acc2);
-                    lsmps::lsmps_divergence(ppairs, &state.u, self.disc.ops.as_ref(), r, a, &mut self.div);
+                    lsmps::lsmps_divergence(ppairs, &state.u, self.disc.ops.as_ref(), r, a, div);
                 }
             } else {
-                operators::divergence(ppairs, &state.u, self.disc.ops.as_ref(), &mut self.div);
-                mirror::add_divergence(&self.images, &state.u, self.disc.ops.as_ref(), &mut self.div);
+                operators::divergence(ppairs, &state.u, self.disc.ops.as_ref(), div);
+                mirror::add_divergence(&self.images, &state.u, self.disc.ops.as_ref(), div);
             }
         }
         if matches!(pc.source, Source::Hs | Source::Ecs) {
@@ -630,7 +613,7 @@ impl<'s> Projection<'s> {
             }
         }
         let fields = stages::SourceFields {
-            div_u: &self.div,
+            div_u: div,
             ratio: &self.ratio,
             ratio_prev: &self.ratio_prev,
             rate: &self.rate,
@@ -735,7 +718,9 @@ impl<'s> Projection<'s> {
             });
         }
         // ∇P of the correction, in the stages' scratch.
-        let [grad] = self.work.lend([n], Vec3::zeros());
+        // (With the symmetric form, also its masses and densities.)
+        let m = if pc.gradient == Gradient::Symmetric { n } else { 0 };
+        let (grad, [mass, dens]) = self.work.lend_two((n, Vec3::zeros()), ([m, m], 0.0));
         match pc.gradient {
             Gradient::Pmin | Gradient::Difference => {
                 operators::gradient(ppairs, &self.pi, ops, grad);
@@ -757,12 +742,11 @@ impl<'s> Projection<'s> {
             }
             Gradient::Symmetric => {
                 // Monaghan's form with ρ_i = ρ0 n_i/n0 and m = ρ0 V0.
-                // The viscous scratch arrays are free here: masses in `lap`, densities in `comp`.
-                self.lap.fill(rho * self.l0.powi(d as i32));
-                for (c, r) in self.comp.iter_mut().zip(&self.ratio) {
+                mass.fill(rho * self.l0.powi(d as i32));
+                for (c, r) in dens.iter_mut().zip(&self.ratio) {
                     *c = rho * r;
                 }
-                let (mass, dens) = (&self.lap, &self.comp);
+                let (mass, dens) = (&*mass, &*dens);
                 operators::symmetric_gradient(ppairs, &self.pi, mass, dens, self.disc.ops.as_ref(), grad)
             }
         }
@@ -944,18 +928,20 @@ impl<'s> Projection<'s> {
                 continue;
             }
             for k in 0..d {
-                for (c, u) in self.comp.iter_mut().zip(&state.u) {
+                // One component of u and its Laplacian, in the stages' scratch.
+                let [comp, lap] = self.work.lend([n, n], 0.0);
+                for (c, u) in comp.iter_mut().zip(&state.u) {
                     *c = u[k];
                 }
-                operators::laplacian(self.pairs.all(), &self.comp, self.disc.ops.as_ref(), &mut self.lap);
+                operators::laplacian(self.pairs.all(), comp, self.disc.ops.as_ref(), lap);
                 if self.stages.lsmps {
                     let ppairs = self.pairs.leading();
                     let (r, a) = (&self.ls_rows, &mut self.ls_acc);
-                    lsmps::lsmps_laplacian(ppairs, &self.comp, self.disc.ops.as_ref(), r, a, &mut self.lap);
+                    lsmps::lsmps_laplacian(ppairs, comp, self.disc.ops.as_ref(), r, a, lap);
                 }
-                for i in 0..n {
-                    if state.kind[i] == Kind::Fluid {
-                        state.u[i][k] += h * nu * self.lap[i];
+                for (u, (&kind, &l)) in state.u.iter_mut().zip(state.kind.iter().zip(lap.iter())) {
+                    if kind == Kind::Fluid {
+                        u[k] += h * nu * l;
                     }
                 }
             }

@@ -15,7 +15,7 @@ use super::mirror::MirrorEntry;
 use crate::operators::{Factors, PairCoefficients};
 use crate::pair_list::{as_atomic_f64, as_atomic_i32, PairView, Radial, MIN_PARTICLES_PER_TASK};
 use crate::parallel::Halo;
-use crate::petsc::{ArrayBin, Ksp, KspConfig, Matrix, NullSpace, Session, SolveStats};
+use crate::petsc::{ArrayBin, Ksp, KspConfig, Matrix, NullSpace, Session, SolveStats, Vector};
 use crate::workspace::Workspace;
 use anyhow::{Context, Result};
 use rayon::prelude::*;
@@ -191,6 +191,10 @@ impl<'s> PressureSolver<'s> {
             work,
         } = system;
         let t0 = std::time::Instant::now();
+        // The pair loops' spills are idle until the correction (the PPE's
+        // loops spill into its own sums): freed for the assembly and the
+        // solve, the step's peak (24 bytes a particle in 2D; mapped again after).
+        pairs.release_scratch();
         let n = unknown.len();
         let (rank, size) = (self.session.rank(), self.session.size());
         self.row_of.clear();
@@ -368,30 +372,44 @@ impl<'s> PressureSolver<'s> {
             }
             s
         };
-        let mut rhs = vec![0.0; local];
-        let mut guess = vec![0.0; local];
-        let mut diagonal = vec![0.0; local];
+        // The right-hand side and the guess straight into PETSc's vectors,
+        // the diagonal into its slot (with its column, the row's own).
+        let mut b = Vector::new(self.session, local)?;
+        let mut x = Vector::new(self.session, local)?;
         self.touches_known.clear();
         self.touches_known.resize(local, false);
         let start_guess: &[f64] = p;
-        rhs.par_iter_mut()
-            .zip(guess.par_iter_mut())
-            .zip(diagonal.par_iter_mut())
-            .zip(self.touches_known.par_iter_mut())
-            .enumerate()
-            .with_min_len(MIN_PARTICLES_PER_TASK)
-            .for_each(|(k, (((b, g), d), t))| {
-                let i = particle_of[k] as usize;
-                let s = whole(i);
-                // A particle with no neighbour in the Laplacian's support: its known value.
-                (*d, *b) = if s.diag <= 0.0 {
-                    (1.0, known[i])
-                } else {
-                    (s.diag, -source[i] + s.known)
-                };
-                *g = start_guess[i];
-                *t = s.touches;
-            });
+        {
+            let cols = as_atomic_i32(&mut self.entry_cols);
+            let vals = as_atomic_f64(&mut self.entry_vals);
+            let touches = &mut self.touches_known[..];
+            let row_ptr = &row_ptr[..];
+            b.write(|rhs| {
+                x.write(|guess| {
+                    rhs.par_iter_mut()
+                        .zip(guess.par_iter_mut())
+                        .zip(touches.par_iter_mut())
+                        .enumerate()
+                        .with_min_len(MIN_PARTICLES_PER_TASK)
+                        .for_each(|(k, ((b, g), t))| {
+                            let i = particle_of[k] as usize;
+                            let s = whole(i);
+                            // A particle with no neighbour in the Laplacian's support: its known value.
+                            let d;
+                            (d, *b) = if s.diag <= 0.0 {
+                                (1.0, known[i])
+                            } else {
+                                (s.diag, -source[i] + s.known)
+                            };
+                            let a = row_ptr[k] as usize;
+                            cols[a].store((first + k) as i32, Ordering::Relaxed);
+                            vals[a].store(d.to_bits(), Ordering::Relaxed);
+                            *g = start_guess[i];
+                            *t = s.touches;
+                        })
+                })
+            })??;
+        }
         // Row lengths after merging repeats, then the compact arrays. A row
         // whose slots hold what the last matrix's row of the same number held
         // (a step's neighbours are mostly the last step's, in the same order)
@@ -418,8 +436,6 @@ impl<'s> PressureSolver<'s> {
                     || (Vec::<u64>::new(), Vec::<(i32, f64)>::new()),
                     |(keys, merged), (k, len)| {
                         let (a, e) = (row_ptr[k] as usize, row_ptr[k + 1] as usize);
-                        cols[a].store((first + k) as i32, Ordering::Relaxed);
-                        vals[a].store(diagonal[k].to_bits(), Ordering::Relaxed);
                         let col = |x: usize| cols[x].load(Ordering::Relaxed);
                         let val = |x: usize| f64::from_bits(vals[x].load(Ordering::Relaxed));
                         let by_record = recorded(k, e - a).is_some_and(|o| merge_in_order(o, a, col, val, merged));
@@ -491,7 +507,7 @@ impl<'s> PressureSolver<'s> {
         let floating = if dirichlet_neighbour && diag == 0.0 && size == 1 {
             let pinned: Vec<f64> = self.particle_of.iter().map(|&i| known[i as usize]).collect();
             let csr = (&compact_ptr[..], &cols[..], &mut vals[..]);
-            pin_floating_groups(csr, &self.touches_known, &pinned, &mut rhs)
+            b.write(|rhs| pin_floating_groups(csr, &self.touches_known, &pinned, rhs))?
         } else {
             0
         };
@@ -502,15 +518,14 @@ impl<'s> PressureSolver<'s> {
             dirichlet_neighbour = any[0] > 0.0;
         }
         let singular = !dirichlet_neighbour && diag == 0.0;
+        // The stages' scratch is idle until the correction: freed before the
+        // AMG setup and the solve (80 bytes a particle in 2D; mapped again
+        // after).
+        work.release();
         let mut a = Matrix::from_csr_values_recycled(self.session, compact_ptr, cols, vals, &self.bin)?;
         a.set_symmetric(self.symmetric)?;
-        let mut b = a.create_vector()?;
-        b.set_local(&rhs)?;
-        let mut x = b.duplicate()?;
-        x.set_local(&guess)?;
-        // In PETSc's vectors and matrix now: freed before the AMG setup, the
-        // step's peak (32 bytes a row).
-        drop((rhs, guess, diagonal, lengths, row_ptr));
+        // In PETSc's matrix now: freed before the AMG setup, the step's peak.
+        drop((lengths, row_ptr));
         let ns = if singular {
             let ns = NullSpace::constant(self.session)?;
             a.set_null_space(&ns, true)?;
