@@ -1,11 +1,11 @@
 //! Memory that the stages of a step borrow one after another.
 //!
-//! A stage's per-particle scratch (the PPE's row sums, shifting's `∇C`,
-//! `δr` and `(δr·∇)u`, the explicit viscous Laplacian) is dead outside the
-//! stage. Kept as arrays of their own, each stage's scratch stayed resident
-//! for the whole run, all of them at once: 64 to 80 bytes a particle each in
-//! 2D (issue 10). Lent from one [`Workspace`], they share the memory of the
-//! largest.
+//! A stage's per-particle scratch (`∇·u*`, the PPE's row sums, `∇P` and
+//! the moment matrices, shifting's `∇C`, `δr` and `(δr·∇)u`, the explicit
+//! viscous Laplacian) is dead outside the stage. Kept as arrays of their
+//! own, each stage's scratch stayed resident for the whole run, all of them
+//! at once: 24 to 96 bytes a particle each in 2D (issue 10). Lent from one
+//! [`Workspace`], they share the memory of the largest.
 
 use crate::pair_list::MIN_PARTICLES_PER_TASK;
 use rayon::prelude::*;
@@ -20,14 +20,8 @@ pub struct Workspace {
 impl Workspace {
     /// `K` slices of `lens[k]` values of `T`, each value set to `init`.
     pub fn lend<T: Copy + Send + Sync, const K: usize>(&mut self, lens: [usize; K], init: T) -> [&mut [T]; K] {
-        let total: usize = lens.iter().sum();
-        let all = self.uninit::<T>(0, total);
-        let mut rest = init_all(all, init);
-        lens.map(|n| {
-            let (a, b) = std::mem::take(&mut rest).split_at_mut(n);
-            rest = b;
-            a
-        })
+        let words = self.grown(&[words_for::<T>(lens.iter().sum())]);
+        split(carve(words, lens.iter().sum(), init).0, lens)
     }
 
     /// `na` values of `A` set to `a`, then `K` slices of `lens[k]` values
@@ -37,20 +31,24 @@ impl Workspace {
         (na, a): (usize, A),
         (lens, b): ([usize; K], B),
     ) -> (&mut [A], [&mut [B]; K]) {
-        // B's values start at the first word after A's.
-        let a_words = (na * size_of::<A>()).div_ceil(8);
-        let total: usize = lens.iter().sum();
-        let b_words = (total * size_of::<B>()).div_ceil(8);
-        self.grow(a_words + b_words);
-        let (wa, wb) = self.words.split_at_mut(a_words);
-        let first = init_all(as_uninit::<A>(wa, na), a);
-        let mut rest = init_all(as_uninit::<B>(wb, total), b);
-        let slices = lens.map(|n| {
-            let (x, y) = std::mem::take(&mut rest).split_at_mut(n);
-            rest = y;
-            x
-        });
-        (first, slices)
+        let nb = lens.iter().sum();
+        let words = self.grown(&[words_for::<A>(na), words_for::<B>(nb)]);
+        let (first, rest) = carve(words, na, a);
+        (first, split(carve(rest, nb, b).0, lens))
+    }
+
+    /// As [`Workspace::lend_two`], with `nb` values of a third type between.
+    pub fn lend_three<A: Copy + Send + Sync, B: Copy + Send + Sync, C: Copy + Send + Sync, const K: usize>(
+        &mut self,
+        (na, a): (usize, A),
+        (nb, b): (usize, B),
+        (lens, c): ([usize; K], C),
+    ) -> (&mut [A], &mut [B], [&mut [C]; K]) {
+        let nc = lens.iter().sum();
+        let words = self.grown(&[words_for::<A>(na), words_for::<B>(nb), words_for::<C>(nc)]);
+        let (first, rest) = carve(words, na, a);
+        let (second, rest) = carve(rest, nb, b);
+        (first, second, split(carve(rest, nc, c).0, lens))
     }
 
     /// Frees the words (the next `lend` allocates again): for a stretch of
@@ -64,20 +62,37 @@ impl Workspace {
         self.words.len() * 8
     }
 
-    /// Room for `n` values of `T` from word `at`, not yet initialised.
-    fn uninit<T>(&mut self, at: usize, n: usize) -> &mut [MaybeUninit<T>] {
-        self.grow(at + (n * size_of::<T>()).div_ceil(8));
-        as_uninit::<T>(&mut self.words[at..], n)
-    }
-
-    /// At least `words` words. Grown exactly: doubling would keep up to
-    /// twice the largest stage's need for the rest of the run.
-    fn grow(&mut self, words: usize) {
+    /// The words, at least the sum of `parts`. Grown exactly: doubling
+    /// would keep up to twice the largest stage's need for the rest of the run.
+    fn grown(&mut self, parts: &[usize]) -> &mut [u64] {
+        let words: usize = parts.iter().sum();
         if self.words.len() < words {
             self.words.reserve_exact(words - self.words.len());
             self.words.resize(words, 0);
         }
+        &mut self.words[..]
     }
+}
+
+/// Words that hold `n` values of `T` (each slice starts on a word).
+fn words_for<T>(n: usize) -> usize {
+    (n * size_of::<T>()).div_ceil(8)
+}
+
+/// The first `n` values of `T` in `words`, each set to `init`, and the words after them.
+fn carve<T: Copy + Send + Sync>(words: &mut [u64], n: usize, init: T) -> (&mut [T], &mut [u64]) {
+    let (mine, rest) = words.split_at_mut(words_for::<T>(n));
+    (init_all(as_uninit::<T>(mine, n), init), rest)
+}
+
+/// `all` cut into slices of `lens[k]` values.
+fn split<T, const K: usize>(all: &mut [T], lens: [usize; K]) -> [&mut [T]; K] {
+    let mut rest = all;
+    lens.map(|n| {
+        let (a, b) = std::mem::take(&mut rest).split_at_mut(n);
+        rest = b;
+        a
+    })
 }
 
 /// The first `n` values of `T` that fit in `words`, as uninitialised.
@@ -127,5 +142,14 @@ mod tests {
         assert_eq!(w.bytes(), 64);
         let [a] = w.lend([8], 0.0f64);
         assert!(a.iter().all(|&x| x == 0.0));
+        // Three types: 1 × 24 bytes, 2 × 1 byte (a word), 3 × 8: 7 of its 8 words.
+        let (a, b, [c]) = w.lend_three((1, [2.0f64; 3]), (2, true), ([3], -1i64));
+        assert_eq!(
+            (a, &*b, &*c),
+            (&mut [[2.0; 3]][..], &[true, true][..], &[-1, -1, -1][..])
+        );
+        assert_eq!(w.bytes(), 64);
+        w.release();
+        assert_eq!(w.bytes(), 0);
     }
 }

@@ -172,14 +172,15 @@ pub struct Projection<'s> {
     surface: Option<SurfaceDetector>,
     source: Vec<f64>,
     unknown: Vec<bool>,
-    /// The stages' scratch, one stage at a time: the PPE's row sums, the
-    /// correction's `∇P`, shifting's `(∇C, near the surface)`, `δr` and
-    /// `(δr·∇)u`, the explicit viscous `∇²u`.
+    /// The stages' scratch, one stage at a time: `∇·u*` (with the
+    /// renormalised divergence's tensors), the PPE's row sums, the
+    /// correction's `∇P` (with the free surface's moment matrices and the
+    /// symmetric form's masses and densities), shifting's `(∇C, near the
+    /// surface)`, `δr` and `(δr·∇)u`, the explicit viscous `∇²u`.
     work: Workspace,
     pmin: Vec<f64>,
     /// `M_i⁻¹` of the renormalised operators, where the scene asks for them.
     corr: Vec<Matrix3<f64>>,
-    tensor: Vec<Matrix3<f64>>,
     /// LSMPS gradient rows and accumulators, where the scene asks for them.
     ls_rows: Vec<Option<lsmps::GradientRows>>,
     ls_acc: Vec<nalgebra::SVector<f64, 5>>,
@@ -298,7 +299,6 @@ impl<'s> Projection<'s> {
             work: Workspace::default(),
             pmin: Vec::new(),
             corr: Vec::new(),
-            tensor: Vec::new(),
             ls_rows: Vec::new(),
             ls_acc: Vec::new(),
             ls_acc2: Vec::new(),
@@ -349,9 +349,6 @@ impl<'s> Projection<'s> {
         self.unknown.resize(n, false);
         if self.stages.correction {
             self.corr.resize(n, Matrix3::identity());
-        }
-        if self.stages.correction || self.stages.free_surface {
-            self.tensor.resize(n, Matrix3::zeros());
         }
         if self.stages.lsmps {
             self.ls_rows.resize(n, None);
@@ -585,11 +582,13 @@ impl<'s> Projection<'s> {
         let ppairs = self.pairs.leading();
         let pc = &self.scene.pressure;
         let needs_div = matches!(pc.source, Source::Divergence | Source::Mixed);
-        // ∇·u* in the stages' scratch, zero where the source does not read it.
-        let [div] = self.work.lend([n], 0.0);
+        // ∇·u* in the stages' scratch, zero where the source does not read it
+        // (and the renormalised divergence's tensors).
+        let nt = if needs_div && self.stages.correction { n } else { 0 };
+        let (tensor, [div]) = self.work.lend_two((nt, Matrix3::zeros()), ([n], 0.0));
         if needs_div {
             if self.stages.correction {
-                let (c, t) = (&self.corr, &mut self.tensor);
+                let (c, t) = (&self.corr, tensor);
                 operators::corrected_divergence(ppairs, &state.u, (self.disc.ops.as_ref(), self.domain.dim), c, t, div);
                 if self.stages.lsmps {
                     let (r, a) = (&self.ls_rows, &mut self.ls_acc2);
@@ -720,7 +719,13 @@ impl<'s> Projection<'s> {
         // ∇P of the correction, in the stages' scratch.
         // (With the symmetric form, also its masses and densities.)
         let m = if pc.gradient == Gradient::Symmetric { n } else { 0 };
-        let (grad, [mass, dens]) = self.work.lend_two((n, Vec3::zeros()), ([m, m], 0.0));
+        // (And, at a free surface, the moment matrices.)
+        let g_pi = self.gravity_in_pressure;
+        let moments = self.stages.free_surface && (pc.surface_correction || g_pi != Vec3::zeros());
+        let nt = if moments { n } else { 0 };
+        let (grad, tensor, [mass, dens]) =
+            self.work
+                .lend_three((n, Vec3::zeros()), (nt, Matrix3::zeros()), ([m, m], 0.0));
         match pc.gradient {
             Gradient::Pmin | Gradient::Difference => {
                 operators::gradient(ppairs, &self.pi, ops, grad);
@@ -759,8 +764,7 @@ impl<'s> Projection<'s> {
                 lsmps::lsmps_gradient(ppairs, &self.pi, self.disc.ops.as_ref(), r, a, grad);
             }
         }
-        let g_pi = self.gravity_in_pressure;
-        if self.stages.free_surface && (pc.surface_correction || g_pi != Vec3::zeros()) {
+        if moments {
             // At a free-surface particle part of the support is missing. With the
             // moment matrix M of its pairs and images, the plain gradient of a
             // linear field is M times the gradient: renormalise by M⁻¹ (bounded:
@@ -768,17 +772,17 @@ impl<'s> Projection<'s> {
             // that the discrete gradient of ρ g·x (M g) leaves out, (I − M̃⁻¹M) g.
             // Then a = −M̃⁻¹ ∇P/ρ + g: exact at rest and in free fall, and a lone
             // drop (M = 0) falls with g.
-            operators::moment_matrices(ppairs, ops, self.domain.dim, &mut self.tensor);
-            mirror::add_moment(&self.images, ops, &mut self.tensor);
+            operators::moment_matrices(ppairs, ops, self.domain.dim, tensor);
+            mirror::add_moment(&self.images, ops, tensor);
             let dim = self.domain.dim;
             for (i, g) in grad.iter_mut().enumerate() {
                 if state.free_surface[i] && state.kind[i] == Kind::Fluid {
                     let inv = if pc.surface_correction {
-                        operators::bounded_inverse(&self.tensor[i], dim, 0.25)
+                        operators::bounded_inverse(&tensor[i], dim, 0.25)
                     } else {
                         Matrix3::identity()
                     };
-                    let mut m = self.tensor[i];
+                    let mut m = tensor[i];
                     if dim == crate::geometry::Dim::Two {
                         m[(2, 2)] = 1.0;
                     }
