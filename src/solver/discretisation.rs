@@ -157,8 +157,8 @@ impl Discretisation {
     }
 
     /// `n_i / n0` (or `ρ_i / ρ0`) and the neighbour count within the density radius.
-    /// `acc` is scratch, kept by the caller across steps.
-    pub fn density_ratio(&self, pairs: PairView<'_>, ratio: &mut [f64], count: &mut [u32], acc: &mut Vec<(f64, u32)>) {
+    /// `acc` is scratch, one value a particle (its contents on entry unused).
+    pub fn density_ratio(&self, pairs: PairView<'_>, ratio: &mut [f64], count: &mut [u32], acc: &mut [(f64, u32)]) {
         self.density.ratio(pairs, ratio, count, acc);
     }
 
@@ -209,7 +209,7 @@ impl DensitySum {
         }
     }
 
-    fn ratio(&self, pairs: PairView<'_>, ratio: &mut [f64], count: &mut [u32], acc: &mut Vec<(f64, u32)>) {
+    fn ratio(&self, pairs: PairView<'_>, ratio: &mut [f64], count: &mut [u32], acc: &mut [(f64, u32)]) {
         // The shape at each pair of a batch, in one call of the weight or
         // kernel (pairs beyond the radius asked inside its domain, unused).
         type Shape<'a> = Box<dyn Fn(&[Pair], &mut [f64]) + Sync + 'a>;
@@ -255,8 +255,8 @@ impl DensitySum {
             }
         };
         // The sum and the count of each particle, side by side for one pass.
-        acc.clear();
-        acc.resize(ratio.len(), (self_w, 0));
+        assert_eq!(acc.len(), ratio.len(), "one accumulator a particle");
+        par_for_each(acc, |_, a| *a = (self_w, 0));
         let combine = |o: &mut (f64, u32), s: (f64, u32)| {
             o.0 += s.0;
             o.1 += s.1;
@@ -368,7 +368,7 @@ mod tests {
                     PairList::new(pairs_of(&moved, r)).all(),
                     &mut out,
                     &mut count,
-                    &mut Vec::new(),
+                    &mut vec![(0.0, 0); x.len()],
                 );
                 out
             };

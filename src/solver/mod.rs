@@ -165,15 +165,12 @@ pub struct Projection<'s> {
     ratio_prev: Vec<f64>,
     /// `(1/n0) Dn/Dt` (the HS and ECS sources).
     rate: Vec<f64>,
-    count: Vec<u32>,
-    /// Scratch of the density sums.
-    density_scratch: Vec<(f64, u32)>,
     /// Free-surface detection, in scenes with a free surface.
     surface: Option<SurfaceDetector>,
     source: Vec<f64>,
     unknown: Vec<bool>,
-    /// The stages' scratch, one stage at a time: `∇·u*` (with the
-    /// renormalised divergence's tensors), the PPE's row sums, the
+    /// The stages' scratch, one stage at a time: the density sums, `∇·u*`
+    /// (with the renormalised divergence's tensors), the PPE's row sums, the
     /// correction's `∇P` (with the free surface's moment matrices and the
     /// symmetric form's masses and densities), shifting's `(∇C, near the
     /// surface)`, `δr` and `(δr·∇)u`, the explicit viscous `∇²u`.
@@ -291,8 +288,6 @@ impl<'s> Projection<'s> {
             ratio: Vec::new(),
             ratio_prev: Vec::new(),
             rate: Vec::new(),
-            count: Vec::new(),
-            density_scratch: Vec::new(),
             surface,
             source: Vec::new(),
             unknown: Vec::new(),
@@ -345,7 +340,6 @@ impl<'s> Projection<'s> {
                 *v = Vec::new();
             }
         }
-        self.count.resize(n, 0);
         self.unknown.resize(n, false);
         if self.stages.correction {
             self.corr.resize(n, Matrix3::identity());
@@ -472,12 +466,9 @@ impl<'s> Projection<'s> {
         let t = Instant::now();
         if self.stages.density {
             self.runs.density += 1;
-            self.disc.density_ratio(
-                self.pairs.all(),
-                &mut self.ratio,
-                &mut self.count,
-                &mut self.density_scratch,
-            );
+            // The sums and the neighbour counts in the stages' scratch.
+            let (acc, [count]) = self.work.lend_two((n, (0.0, 0)), ([n], 0));
+            self.disc.density_ratio(self.pairs.all(), &mut self.ratio, count, acc);
         } else {
             self.ratio.fill(1.0);
         }
