@@ -24,6 +24,7 @@ use crate::kernels::{lattice_neighbours, MpsConstants, SelfTerm, Weight};
 use crate::pair_list::{PairView, MIN_PARTICLES_PER_TASK};
 use crate::particles::Kind;
 use crate::scene::{DryWall, FreeSurface};
+use crate::workspace::Workspace;
 use rayon::prelude::*;
 use std::sync::Arc;
 
@@ -41,8 +42,6 @@ pub struct SurfaceDetector {
     neighbour_ratio: f64,
     /// The centroid-offset threshold `a l0` (0: no asymmetry test).
     asymmetry: f64,
-    /// Scratch: the sums of each particle.
-    acc: Vec<SurfaceSums>,
     dry_wall: DryWall,
 }
 
@@ -74,25 +73,22 @@ impl SurfaceDetector {
             beta: fs.beta,
             neighbour_ratio: fs.neighbour_ratio,
             asymmetry: fs.asymmetry * l0,
-            acc: Vec::new(),
             dry_wall: fs.dry_wall,
         }
     }
 
-    /// Marks `out[i]` for the free-surface particles among `kind` (dummies never are).
-    pub fn detect(&mut self, pairs: PairView<'_>, kind: &[Kind], out: &mut [bool]) -> SurfaceCounts {
+    /// Marks `out[i]` for the free-surface particles among `kind` (dummies
+    /// never are), its sums in `work`.
+    pub fn detect(&self, pairs: PairView<'_>, kind: &[Kind], out: &mut [bool], work: &mut Workspace) -> SurfaceCounts {
         let n = kind.len();
-        self.acc.clear();
-        self.acc.resize(
-            n,
-            SurfaceSums {
-                sum: self.self_w,
-                ..SurfaceSums::default()
-            },
-        );
+        let start = SurfaceSums {
+            sum: self.self_w,
+            ..SurfaceSums::default()
+        };
+        let [acc] = work.lend([n], start);
         let (inv, radius) = (1.0 / self.radius, self.radius);
         let weight = self.weight.as_ref();
-        pairs.for_each_pair(&mut self.acc, SurfaceSums::default(), SurfaceSums::add, |p, ai, aj| {
+        pairs.for_each_pair(acc, SurfaceSums::default(), SurfaceSums::add, |p, ai, aj| {
             if p.r() >= radius {
                 return;
             }
@@ -114,7 +110,7 @@ impl SurfaceDetector {
             aj.fluid += u32::from(kind[i] == Kind::Fluid);
         });
         let min_count = self.neighbour_ratio * self.count0 as f64;
-        let acc = &self.acc;
+        let acc = &*acc;
         let (marked, kept_inside) = out
             .par_iter_mut()
             .with_min_len(MIN_PARTICLES_PER_TASK)
@@ -203,7 +199,7 @@ mod tests {
         let kind = vec![Kind::Fluid; x.len()];
         for a in [0.0, 0.2] {
             let mut fs = vec![false; x.len()];
-            detector(a).detect(pairs.all(), &kind, &mut fs);
+            detector(a).detect(pairs.all(), &kind, &mut fs, &mut Workspace::default());
             for (k, p) in x.iter().enumerate() {
                 let edge = p.x < 1.0 || p.y < 1.0 || p.x > 11.0 || p.y > 9.0;
                 assert_eq!(fs[k], edge, "asymmetry {a}: particle at {p:?}");
@@ -238,11 +234,11 @@ mod tests {
         let kind = vec![Kind::Fluid; x.len()];
         let deep = |p: &Vec3| p.x > 3.0 && p.y > 3.0 && p.x < 17.0 && p.y < 17.0;
         let mut plain = vec![false; x.len()];
-        detector(0.0).detect(pairs.all(), &kind, &mut plain);
+        detector(0.0).detect(pairs.all(), &kind, &mut plain, &mut Workspace::default());
         let plain_inside = (0..x.len()).filter(|&k| deep(&x[k]) && plain[k]).count();
         assert!(plain_inside > 0, "n < β n0 alone marks particles deep inside");
         let mut fs = vec![false; x.len()];
-        let c = detector(0.2).detect(pairs.all(), &kind, &mut fs);
+        let c = detector(0.2).detect(pairs.all(), &kind, &mut fs, &mut Workspace::default());
         let inside = (0..x.len()).filter(|&k| deep(&x[k]) && fs[k]).count();
         assert_eq!(
             inside, 0,

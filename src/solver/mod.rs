@@ -169,11 +169,12 @@ pub struct Projection<'s> {
     surface: Option<SurfaceDetector>,
     source: Vec<f64>,
     unknown: Vec<bool>,
-    /// The stages' scratch, one stage at a time: the density sums, `∇·u*`
-    /// (with the renormalised divergence's tensors), the PPE's row sums, the
-    /// correction's `∇P` (with the free surface's moment matrices and the
-    /// symmetric form's masses and densities), shifting's `(∇C, near the
-    /// surface)`, `δr` and `(δr·∇)u`, the explicit viscous `∇²u`.
+    /// The stages' scratch, one stage at a time: the density and the free
+    /// surface's sums, `∇·u*` (with the renormalised divergence's tensors),
+    /// the PPE's row sums, the correction's `∇P` (with the free surface's
+    /// moment matrices and the symmetric form's masses and densities),
+    /// shifting's `(∇C, near the surface)`, `δr` and `(δr·∇)u`, the explicit
+    /// viscous `∇²u`.
     work: Workspace,
     pmin: Vec<f64>,
     /// `M_i⁻¹` of the renormalised operators, where the scene asks for them.
@@ -543,9 +544,9 @@ impl<'s> Projection<'s> {
         // 4. Free surface: P = 0 where n* < β n0 (only scenes with a free surface).
         let t = Instant::now();
         let mut surface = SurfaceCounts::default();
-        if let Some(det) = self.surface.as_mut() {
+        if let Some(det) = self.surface.as_ref() {
             self.runs.free_surface += 1;
-            surface = det.detect(self.pairs.all(), &state.kind, &mut state.free_surface);
+            surface = det.detect(self.pairs.all(), &state.kind, &mut state.free_surface, &mut self.work);
         }
         // The unknowns: fluid and wall particles off the free surface; with
         // mirror walls the wall particles are images of the fluid, not unknowns.
