@@ -11,17 +11,26 @@ use crate::pair_list::MIN_PARTICLES_PER_TASK;
 use rayon::prelude::*;
 use std::mem::{align_of, size_of, MaybeUninit};
 
-/// Words lent as typed slices, to one borrower at a time (`&mut`).
-#[derive(Debug, Default)]
+/// Words lent as typed slices, to one borrower at a time (`&mut`). The
+/// words are `MaybeUninit`: a lent type's padding leaves bytes that were
+/// never written, which no `u64` may hold.
+#[derive(Default)]
 pub struct Workspace {
-    words: Vec<u64>,
+    words: Vec<MaybeUninit<u64>>,
+}
+
+impl std::fmt::Debug for Workspace {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Workspace({} bytes)", self.bytes())
+    }
 }
 
 impl Workspace {
     /// `K` slices of `lens[k]` values of `T`, each value set to `init`.
     pub fn lend<T: Copy + Send + Sync, const K: usize>(&mut self, lens: [usize; K], init: T) -> [&mut [T]; K] {
-        let words = self.grown(&[words_for::<T>(lens.iter().sum())]);
-        split(carve(words, lens.iter().sum(), init).0, lens)
+        let n = total(&lens);
+        let words = self.grown(&[words_for::<T>(n)]);
+        split(carve(words, n, init).0, lens)
     }
 
     /// `na` values of `A` set to `a`, then `K` slices of `lens[k]` values
@@ -31,7 +40,7 @@ impl Workspace {
         (na, a): (usize, A),
         (lens, b): ([usize; K], B),
     ) -> (&mut [A], [&mut [B]; K]) {
-        let nb = lens.iter().sum();
+        let nb = total(&lens);
         let words = self.grown(&[words_for::<A>(na), words_for::<B>(nb)]);
         let (first, rest) = carve(words, na, a);
         (first, split(carve(rest, nb, b).0, lens))
@@ -44,7 +53,7 @@ impl Workspace {
         (nb, b): (usize, B),
         (lens, c): ([usize; K], C),
     ) -> (&mut [A], &mut [B], [&mut [C]; K]) {
-        let nc = lens.iter().sum();
+        let nc = total(&lens);
         let words = self.grown(&[words_for::<A>(na), words_for::<B>(nb), words_for::<C>(nc)]);
         let (first, rest) = carve(words, na, a);
         let (second, rest) = carve(rest, nb, b);
@@ -64,23 +73,36 @@ impl Workspace {
 
     /// The words, at least the sum of `parts`. Grown exactly: doubling
     /// would keep up to twice the largest stage's need for the rest of the run.
-    fn grown(&mut self, parts: &[usize]) -> &mut [u64] {
-        let words: usize = parts.iter().sum();
+    fn grown(&mut self, parts: &[usize]) -> &mut [MaybeUninit<u64>] {
+        let words = total(parts);
         if self.words.len() < words {
             self.words.reserve_exact(words - self.words.len());
-            self.words.resize(words, 0);
+            self.words.resize(words, MaybeUninit::new(0));
         }
         &mut self.words[..]
     }
 }
 
+/// The values of all the slices.
+fn total(lens: &[usize]) -> usize {
+    lens.iter()
+        .try_fold(0usize, |a, &b| a.checked_add(b))
+        .expect("a workspace larger than the address space")
+}
+
 /// Words that hold `n` values of `T` (each slice starts on a word).
 fn words_for<T>(n: usize) -> usize {
-    (n * size_of::<T>()).div_ceil(8)
+    n.checked_mul(size_of::<T>())
+        .expect("a workspace larger than the address space")
+        .div_ceil(8)
 }
 
 /// The first `n` values of `T` in `words`, each set to `init`, and the words after them.
-fn carve<T: Copy + Send + Sync>(words: &mut [u64], n: usize, init: T) -> (&mut [T], &mut [u64]) {
+fn carve<T: Copy + Send + Sync>(
+    words: &mut [MaybeUninit<u64>],
+    n: usize,
+    init: T,
+) -> (&mut [T], &mut [MaybeUninit<u64>]) {
     let (mine, rest) = words.split_at_mut(words_for::<T>(n));
     (init_all(as_uninit::<T>(mine, n), init), rest)
 }
@@ -96,8 +118,8 @@ fn split<T, const K: usize>(all: &mut [T], lens: [usize; K]) -> [&mut [T]; K] {
 }
 
 /// The first `n` values of `T` that fit in `words`, as uninitialised.
-fn as_uninit<T>(words: &mut [u64], n: usize) -> &mut [MaybeUninit<T>] {
-    assert!(align_of::<T>() <= align_of::<u64>() && n * size_of::<T>() <= words.len() * 8);
+fn as_uninit<T>(words: &mut [MaybeUninit<u64>], n: usize) -> &mut [MaybeUninit<T>] {
+    assert!(align_of::<T>() <= align_of::<u64>() && words_for::<T>(n) <= words.len());
     // SAFETY: the words hold n values of T (asserted), aligned for T (a u64's
     // alignment suffices, asserted), borrowed exclusively for the result's
     // lifetime; as MaybeUninit nothing is assumed of their bytes.
@@ -151,5 +173,14 @@ mod tests {
         assert_eq!(w.bytes(), 64);
         w.release();
         assert_eq!(w.bytes(), 0);
+        assert_eq!(format!("{w:?}"), "Workspace(0 bytes)");
+    }
+
+    /// A size past the address space is refused before anything is lent.
+    #[test]
+    #[should_panic(expected = "larger than the address space")]
+    fn an_impossible_size_panics() {
+        let mut w = Workspace::default();
+        let _ = w.lend([usize::MAX / 8 + 2], 0u64);
     }
 }

@@ -1,6 +1,7 @@
 //! The C allocator in a process that links PETSc (see `mpsph::memory`): a
 //! library loaded with Debian's PETSc turns glibc's mapping of large blocks
 //! off before `main`, and `restore_allocator` turns it back on.
+#![cfg(all(target_os = "linux", target_env = "gnu"))]
 
 use mpsph::petsc::Session;
 
