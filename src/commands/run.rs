@@ -569,6 +569,11 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         } else {
             None
         };
+        if last {
+            // What the steps kept for the next is not needed for the report
+            // (the run's peak was the last gather on top of it).
+            solver.release_buffers();
+        }
         if let Some(rk) = ranks.as_mut() {
             if (sampled && totals.is_none()) || last || frame_due || snapshot_due || checkpoint_due || stop[0] > 0.0 {
                 rk.gather(session, &state, total, &mut whole)?;
@@ -652,6 +657,13 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
                 time: t,
                 checkpoint: path,
             }));
+        }
+        // A case measured from its particles every step gathers them every
+        // step: its buffers stay. Any other run frees them until the next
+        // frame, checkpoint or the end.
+        let gathers_every_step = sampled && totals.is_none() && args.sample_every == 1;
+        if let Some(rk) = ranks.as_mut().filter(|_| !last && !gathers_every_step) {
+            rk.release(&mut whole);
         }
     }
     progress.finish(step as u64, t);
@@ -909,6 +921,15 @@ impl Ranks {
     fn gather(&mut self, session: &Session, state: &Particles, total: usize, out: &mut Particles) -> Result<()> {
         self.stats.gathers += 1;
         self.gatherer.gather(session, state, total, out)
+    }
+
+    /// Frees what a gather keeps for the next one, and the gathered state
+    /// `whole`: for a run that gathers only to write and at the end, the
+    /// steps between hold neither (on rank 0, 158 bytes for every particle
+    /// of the run).
+    fn release(&mut self, whole: &mut Particles) {
+        self.gatherer.release();
+        *whole = Particles::default();
     }
 
     /// Cuts the domain again when one rank holds more than

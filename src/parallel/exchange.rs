@@ -212,8 +212,9 @@ pub fn migrate(session: &Session, decomp: &Decomposition, state: &mut Particles)
 }
 
 /// Gathers every rank's particles onto rank 0, in id order (ids are
-/// `0..total`), into buffers kept from one step to the next: rank 0's copy
-/// is the whole state, and a fresh one each step would be page faults.
+/// `0..total`), into buffers kept from one gather to the next: rank 0's copy
+/// is the whole state, and a fresh one each step would be page faults. A run
+/// that gathers only now and then frees them between ([`Gatherer::release`]).
 #[derive(Default)]
 pub struct Gatherer {
     remote: Vec<(usize, usize)>,
@@ -222,6 +223,11 @@ pub struct Gatherer {
 }
 
 impl Gatherer {
+    /// Frees the buffers (on rank 0, 88 bytes for every particle of the run).
+    pub fn release(&mut self) {
+        *self = Gatherer::default();
+    }
+
     /// On rank 0 `out` becomes every particle; elsewhere it is left empty.
     pub fn gather(&mut self, session: &Session, state: &Particles, total: usize, out: &mut Particles) -> Result<()> {
         let root = session.rank() == 0;

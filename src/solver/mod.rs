@@ -365,6 +365,18 @@ impl<'s> Projection<'s> {
         u[0]
     }
 
+    /// Frees what the steps keep for the next one: the pairs, the PPE's
+    /// spare arrays and its rows' record, the stages' scratch, `r^n` and
+    /// `u^n`. For a run after its last step, before it gathers its particles
+    /// and reports; a later step allocates them again, with the same result.
+    pub fn release_buffers(&mut self) {
+        self.pairs = PairList::default();
+        self.work.release();
+        self.x_old = Vec::new();
+        self.u_old = Vec::new();
+        self.ppe.release_buffers();
+    }
+
     /// One projection step of length `dt`. On error the state may be half
     /// updated: the caller keeps the last good state.
     pub fn step(&mut self, state: &mut Particles, dt: f64) -> Result<StepReport> {
@@ -381,7 +393,13 @@ impl<'s> Projection<'s> {
             before.len(),
             state.len()
         );
-        debug_assert!(before.x == state.x && before.u == state.u);
+        // Bit for bit (a NaN equals itself here).
+        let same = |a: &[Vec3], b: &[Vec3]| {
+            a.iter()
+                .zip(b)
+                .all(|(p, q)| p.iter().zip(q.iter()).all(|(x, y)| x.to_bits() == y.to_bits()))
+        };
+        debug_assert!(same(&before.x, &state.x) && same(&before.u, &state.u));
         self.step_with(state, dt, None, Some(before))
     }
 

@@ -622,6 +622,16 @@ impl<'s> PressureSolver<'s> {
         })
     }
 
+    /// Frees what a solve keeps for the next: the last matrix's arrays and
+    /// the rows' recorded merge order (420 bytes a row in 2D). A later solve
+    /// allocates again and sorts every row, with the same result.
+    pub fn release_buffers(&mut self) {
+        self.bin = ArrayBin::default();
+        self.order = Vec::new();
+        self.next_order = Vec::new();
+        self.order_ptr = Vec::new();
+    }
+
     /// Makes the next solve rebuild the AMG hierarchy. Called after every
     /// checkpoint, so that the run after a checkpoint and a run restarted
     /// from it (a fresh hierarchy) take the same iterates: the reuse policy's
