@@ -17,10 +17,12 @@
 
 use super::{particles, CaseMetrics, Sample};
 use crate::geometry::{Domain, Vec3};
-use crate::neighbours::{CellList, Pair};
+use crate::neighbours::CellList;
+use crate::pair_list::MIN_PARTICLES_PER_TASK;
 use crate::particles::{Kind, Particles};
 use crate::plot::{line_plot, Series};
 use crate::reference::{dam_break, lobovsky};
+use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
 /// A fluid particle with fewer fluid neighbours than this within 2.1 `l0` is spray.
@@ -49,25 +51,31 @@ impl BodyFront {
 
 /// Which particles of `s` belong to the main body of water: fluid with at
 /// least [`BODY_NEIGHBOURS`] fluid neighbours within `SPRAY_RADIUS · l0`
-/// (false for walls and spray). `cells` as for [`body_front`].
-pub fn main_body(
-    s: &Particles,
-    l0: f64,
-    cells: &mut CellList,
-    scratch: &mut (Vec<Vec3>, Vec<Pair>),
-    out: &mut Vec<bool>,
-) {
-    let (x, pairs) = scratch;
+/// (false for walls and spray). `cells` as for [`body_front`]; `x` is
+/// scratch (the fluid's positions). The neighbours are counted on every
+/// core around each particle, with no list of pairs kept (32 bytes a pair,
+/// about 480 a particle in 2D).
+pub fn main_body(s: &Particles, l0: f64, cells: &mut CellList, x: &mut Vec<Vec3>, out: &mut Vec<bool>) {
     let fluid: Vec<usize> = (0..s.len()).filter(|&i| s.kind[i] == Kind::Fluid).collect();
     x.clear();
     x.extend(fluid.iter().map(|&i| s.x[i]));
     let mut count = vec![0u32; x.len()];
-    if cells.pairs(x, pairs).is_ok() {
+    if cells.rebuild(x).is_ok() {
+        let (cells, x) = (&*cells, &x[..]);
         let r = SPRAY_RADIUS * l0;
-        for p in pairs.iter().filter(|p| p.r() < r) {
-            count[p.i as usize] += 1;
-            count[p.j as usize] += 1;
-        }
+        count
+            .par_iter_mut()
+            .with_min_len(MIN_PARTICLES_PER_TASK)
+            .enumerate()
+            .for_each(|(i, c)| {
+                // Every other particle nearer than r: each pair of the list the
+                // search would give (its distance, bit for bit), seen from both ends.
+                cells.for_each_near(&x[i], |j, _, d| {
+                    if j != i && d < r {
+                        *c += 1;
+                    }
+                });
+            });
     }
     out.clear();
     out.resize(s.len(), false);
@@ -78,7 +86,7 @@ pub fn main_body(
 
 /// Front and spray of the fluid in `s` (see the module documentation).
 /// `cells` is a cell list of radius `SPRAY_RADIUS · l0` over the case's domain.
-pub fn body_front(s: &Particles, l0: f64, cells: &mut CellList, scratch: &mut (Vec<Vec3>, Vec<Pair>)) -> BodyFront {
+pub fn body_front(s: &Particles, l0: f64, cells: &mut CellList, scratch: &mut Vec<Vec3>) -> BodyFront {
     let mut body = Vec::new();
     main_body(s, l0, cells, scratch, &mut body);
     let mut front = f64::NEG_INFINITY;
@@ -110,7 +118,7 @@ pub struct Metrics {
     tank: f64,
     l0: f64,
     cells: CellList,
-    scratch: (Vec<Vec3>, Vec<Pair>),
+    scratch: Vec<Vec3>,
     /// The last sample (front, spray).
     last: Option<BodyFront>,
     /// `(T, Z)` until the impact.
@@ -140,7 +148,7 @@ impl Metrics {
             tank,
             l0,
             cells: CellList::new(domain, SPRAY_RADIUS * l0)?,
-            scratch: (Vec::new(), Vec::new()),
+            scratch: Vec::new(),
             last: None,
             front: Vec::new(),
             impact: None,
@@ -343,7 +351,7 @@ mod tests {
             [false; 3],
         );
         let mut cells = CellList::new(&d, SPRAY_RADIUS * l0).unwrap();
-        let mut scratch = (Vec::new(), Vec::new());
+        let mut scratch = Vec::new();
         let mut p = block(l0, 10, 5);
         let b = body_front(&p, l0, &mut cells, &mut scratch);
         assert_eq!((b.spray, b.fluid), (0, 50));

@@ -23,7 +23,7 @@ pub struct Metrics {
     /// The main body's flags (for fronts), with the cell list and scratch that find them.
     body: Vec<bool>,
     cells: Option<crate::neighbours::CellList>,
-    scratch: (Vec<Vec3>, Vec<crate::neighbours::Pair>),
+    scratch: Vec<Vec3>,
 }
 
 /// The fluid's integrals at one time.
@@ -72,7 +72,7 @@ impl Metrics {
             measures,
             body: Vec::new(),
             cells,
-            scratch: (Vec::new(), Vec::new()),
+            scratch: Vec::new(),
         })
     }
 
