@@ -156,10 +156,9 @@ impl Discretisation {
         }
     }
 
-    /// `n_i / n0` (or `ρ_i / ρ0`) and the neighbour count within the density radius.
-    /// `acc` is scratch, one value a particle (its contents on entry unused).
-    pub fn density_ratio(&self, pairs: PairView<'_>, ratio: &mut [f64], count: &mut [u32], acc: &mut [(f64, u32)]) {
-        self.density.ratio(pairs, ratio, count, acc);
+    /// `n_i / n0` (or `ρ_i / ρ0`).
+    pub fn density_ratio(&self, pairs: PairView<'_>, ratio: &mut [f64]) {
+        self.density.ratio(pairs, ratio);
     }
 
     /// The time derivative of the density ratio for velocities `u`, `(1/n0) Dn/Dt`.
@@ -209,7 +208,7 @@ impl DensitySum {
         }
     }
 
-    fn ratio(&self, pairs: PairView<'_>, ratio: &mut [f64], count: &mut [u32], acc: &mut [(f64, u32)]) {
+    fn ratio(&self, pairs: PairView<'_>, ratio: &mut [f64]) {
         // The shape at each pair of a batch, in one call of the weight or
         // kernel (pairs beyond the radius asked inside its domain, unused).
         type Shape<'a> = Box<dyn Fn(&[Pair], &mut [f64]) + Sync + 'a>;
@@ -254,23 +253,21 @@ impl DensitySum {
                 )
             }
         };
-        // The sum and the count of each particle, side by side for one pass.
-        assert_eq!(acc.len(), ratio.len(), "one accumulator a particle");
-        par_for_each(acc, |_, a| *a = (self_w, 0));
-        let combine = |o: &mut (f64, u32), s: (f64, u32)| {
-            o.0 += s.0;
-            o.1 += s.1;
-        };
-        pairs.for_each_pair_with(acc, (0.0, 0), combine, w, |p, w, ai, aj| {
-            if p.r() < radius {
-                ai.0 += w;
-                aj.0 += w;
-                ai.1 += 1;
-                aj.1 += 1;
-            }
-        });
-        par_for_each(ratio, |i, r| *r = acc[i].0 / scale);
-        par_for_each(count, |i, c| *c = acc[i].1);
+        // Each particle's sum in `ratio` itself, then divided.
+        par_for_each(ratio, |_, r| *r = self_w);
+        pairs.for_each_pair_with(
+            ratio,
+            0.0,
+            |o, s| *o += s,
+            w,
+            |p, w, ri, rj| {
+                if p.r() < radius {
+                    *ri += w;
+                    *rj += w;
+                }
+            },
+        );
+        par_for_each(ratio, |_, r| *r /= scale);
     }
 }
 
@@ -363,13 +360,7 @@ mod tests {
             let ratio_at = |e: f64| {
                 let moved: Vec<Vec3> = x.iter().zip(&vel).map(|(p, v)| p + e * v).collect();
                 let mut out = vec![0.0; x.len()];
-                let mut count = vec![0; x.len()];
-                disc.density_ratio(
-                    PairList::new(pairs_of(&moved, r)).all(),
-                    &mut out,
-                    &mut count,
-                    &mut vec![(0.0, 0); x.len()],
-                );
+                disc.density_ratio(PairList::new(pairs_of(&moved, r)).all(), &mut out);
                 out
             };
             let (plus, minus) = (ratio_at(eps), ratio_at(-eps));

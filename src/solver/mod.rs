@@ -169,12 +169,11 @@ pub struct Projection<'s> {
     surface: Option<SurfaceDetector>,
     source: Vec<f64>,
     unknown: Vec<bool>,
-    /// The stages' scratch, one stage at a time: the density and the free
-    /// surface's sums, `∇·u*` (with the renormalised divergence's tensors),
-    /// the PPE's row sums, the correction's `∇P` (with the free surface's
-    /// moment matrices and the symmetric form's masses and densities),
-    /// shifting's `(∇C, near the surface)`, `δr` and `(δr·∇)u`, the explicit
-    /// viscous `∇²u`.
+    /// The stages' scratch, one stage at a time: the free surface's sums,
+    /// `∇·u*` (with the renormalised divergence's tensors), the PPE's row
+    /// sums, the correction's `∇P` (with the free surface's moment matrices
+    /// and the symmetric form's masses and densities), shifting's `(∇C, near
+    /// the surface)`, `δr` and `(δr·∇)u`, the explicit viscous `∇²u`.
     work: Workspace,
     pmin: Vec<f64>,
     /// `M_i⁻¹` of the renormalised operators, where the scene asks for them.
@@ -485,9 +484,7 @@ impl<'s> Projection<'s> {
         let t = Instant::now();
         if self.stages.density {
             self.runs.density += 1;
-            // The sums and the neighbour counts in the stages' scratch.
-            let (acc, [count]) = self.work.lend_two((n, (0.0, 0)), ([n], 0));
-            self.disc.density_ratio(self.pairs.all(), &mut self.ratio, count, acc);
+            self.disc.density_ratio(self.pairs.all(), &mut self.ratio);
         } else {
             self.ratio.fill(1.0);
         }
