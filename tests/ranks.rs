@@ -129,10 +129,74 @@ fn dam_break_on_one_two_and_three_ranks_agree() {
         l0,
     );
     particles_crossed_cuts(&s);
+    // The measured series: the main body's front and residual height are
+    // particle positions (1e-7 l0, as the states), the spray a count of
+    // particles with few neighbours, which each rank takes of its own with
+    // the others' within 2.1 l0 received: the same count, or one particle
+    // off where a distance sits at the radius to round-off.
+    let series = |ranks: usize| {
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("ranks_dam_break_{ranks}"));
+        let csv = std::fs::read_to_string(dir.join("timeseries.csv")).unwrap();
+        let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+        let col = |name: &str| head.iter().position(|c| *c == name).unwrap();
+        let (front, height, spray) = (col("front_Z"), col("height_eta"), col("spray_fraction"));
+        let rows: Vec<[f64; 3]> = csv
+            .lines()
+            .skip(1)
+            .map(|l| {
+                let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect();
+                [v[front], v[height], v[spray]]
+            })
+            .collect();
+        let frames = Pvd::read(&dir.join("frames.pvd")).unwrap().entries().len();
+        let snapshots = std::fs::read_dir(&dir)
+            .unwrap()
+            .filter(|e| {
+                e.as_ref()
+                    .unwrap()
+                    .file_name()
+                    .to_string_lossy()
+                    .starts_with("snapshot_")
+            })
+            .count();
+        (rows, frames + snapshots)
+    };
+    let (one, _) = series(1);
+    assert_eq!(one.len(), 50);
+    let fluid = s[0]["fluid_particles"].as_f64().unwrap();
+    // Front and height are scaled by the column: x/a and h/(2a), a = 0.146 m.
+    let a = 0.146;
     for (k, s) in s.iter().enumerate().skip(1) {
-        // Its spray count needs every particle in one place: the start and each step.
-        let gathers = s["ranks_division"]["gathers"].as_u64();
-        assert_eq!(gathers, Some(51), "{} ranks: gathers", k + 1);
+        let (rows, written) = series(k + 1);
+        for (step, (x, y)) in one.iter().zip(&rows).enumerate() {
+            let what = format!("{} ranks, step {}", k + 1, step + 1);
+            assert!(
+                (x[0] - y[0]).abs() <= 1e-7 * l0 / a,
+                "{what}: front {} against {}",
+                y[0],
+                x[0]
+            );
+            assert!(
+                (x[1] - y[1]).abs() <= 1e-7 * l0 / (2.0 * a),
+                "{what}: height {} against {}",
+                y[1],
+                x[1]
+            );
+            assert!(
+                (x[2] - y[2]).abs() <= 1.0 / fluid,
+                "{what}: spray {} against {}",
+                y[2],
+                x[2]
+            );
+        }
+        // Nothing goes to rank 0 to be measured: it gathers the start, each
+        // frame and snapshot it writes, and the end, not each of the 50 steps.
+        let gathers = s["ranks_division"]["gathers"].as_u64().unwrap() as usize;
+        assert!(
+            gathers <= written + 1,
+            "{} ranks: {gathers} gathers for {written} frames and snapshots",
+            k + 1
+        );
     }
 }
 
@@ -162,8 +226,8 @@ fn a_dam_break_cut_again_during_the_run_agrees_with_one_rank() {
 /// The hydrostatic tank (the free surface at rest, gravity in the pressure).
 /// Its metrics are sums (`CaseMetrics::tally`): on 2 and 3 ranks each rank
 /// sums its own particles and nothing is gathered to rank 0 but the start
-/// and the end (the two frames of this run), where the dam break, whose
-/// spray count needs every particle in one place, gathers every step. The
+/// and the end (the two frames of this run), as for the dam break, whose
+/// spray count also reads the other ranks' particles near the cuts. The
 /// measured series agree with one rank's to the solve's tolerance (the
 /// pressure to 1e-8 relative, module doc).
 #[test]

@@ -15,7 +15,7 @@
 //! the mean pressure of the fluid and wall particles within `2 l0` of the
 //! point, reported as `p/(ρgH)` against `t* = t √(g/H)`, `H` the column height.
 
-use super::{particles, CaseMetrics, Sample};
+use super::{CaseMetrics, Sample, Tally};
 use crate::geometry::{Domain, Vec3};
 use crate::neighbours::CellList;
 use crate::pair_list::MIN_PARTICLES_PER_TASK;
@@ -23,6 +23,7 @@ use crate::particles::{Kind, Particles};
 use crate::plot::{line_plot, Series};
 use crate::reference::{dam_break, lobovsky};
 use rayon::prelude::*;
+use std::cell::RefCell;
 use std::path::{Path, PathBuf};
 
 /// A fluid particle with fewer fluid neighbours than this within 2.1 `l0` is spray.
@@ -49,17 +50,21 @@ impl BodyFront {
     }
 }
 
-/// Which particles of `s` belong to the main body of water: fluid with at
-/// least [`BODY_NEIGHBOURS`] fluid neighbours within `SPRAY_RADIUS · l0`
-/// (false for walls and spray). `cells` as for [`body_front`]; `x` is
+/// Which of the first `owned` particles of `s` belong to the main body of
+/// water: fluid with at least [`BODY_NEIGHBOURS`] fluid neighbours within
+/// `SPRAY_RADIUS · l0` among all of `s` (false for walls, spray and the
+/// particles past `owned`: other ranks', within that radius of this rank's
+/// part, read only as neighbours). `cells` as for [`body_front`]; `x` is
 /// scratch (the fluid's positions). The neighbours are counted on every
 /// core around each particle, with no list of pairs kept (32 bytes a pair,
 /// about 480 a particle in 2D).
-pub fn main_body(s: &Particles, l0: f64, cells: &mut CellList, x: &mut Vec<Vec3>, out: &mut Vec<bool>) {
+pub fn main_body(s: &Particles, owned: usize, l0: f64, cells: &mut CellList, x: &mut Vec<Vec3>, out: &mut Vec<bool>) {
     let fluid: Vec<usize> = (0..s.len()).filter(|&i| s.kind[i] == Kind::Fluid).collect();
+    // The owned fluid particles come first (`fluid` ascends).
+    let own = fluid.partition_point(|&i| i < owned);
     x.clear();
     x.extend(fluid.iter().map(|&i| s.x[i]));
-    let mut count = vec![0u32; x.len()];
+    let mut count = vec![0u32; own];
     if cells.rebuild(x).is_ok() {
         let (cells, x) = (&*cells, &x[..]);
         let r = SPRAY_RADIUS * l0;
@@ -79,20 +84,41 @@ pub fn main_body(s: &Particles, l0: f64, cells: &mut CellList, x: &mut Vec<Vec3>
     }
     out.clear();
     out.resize(s.len(), false);
-    for (k, &i) in fluid.iter().enumerate() {
+    for (k, &i) in fluid[..own].iter().enumerate() {
         out[i] = count[k] >= BODY_NEIGHBOURS;
     }
 }
 
-/// Front and spray of the fluid in `s` (see the module documentation).
-/// `cells` is a cell list of radius `SPRAY_RADIUS · l0` over the case's domain.
-pub fn body_front(s: &Particles, l0: f64, cells: &mut CellList, scratch: &mut Vec<Vec3>) -> BodyFront {
+/// Front and spray of the fluid among the first `owned` particles of `s`
+/// (see the module documentation; the rest as for [`main_body`]). `cells`
+/// is a cell list of radius `SPRAY_RADIUS · l0` over the case's domain.
+pub fn body_front(s: &Particles, owned: usize, l0: f64, cells: &mut CellList, scratch: &mut Vec<Vec3>) -> BodyFront {
+    let (front, height, spray, fluid) = body_extent(s, owned, l0, cells, scratch);
+    BodyFront {
+        front: front + 0.5 * l0,
+        spray,
+        fluid,
+        height: height + 0.5 * l0,
+    }
+}
+
+/// The main body's furthest `x` (−∞ for none) and highest `y` within
+/// `2 l0` of the back wall (0 for none), the spray and the fluid
+/// particles, of the first `owned` particles of `s`: maxima and counts,
+/// which combine over the ranks.
+fn body_extent(
+    s: &Particles,
+    owned: usize,
+    l0: f64,
+    cells: &mut CellList,
+    scratch: &mut Vec<Vec3>,
+) -> (f64, f64, usize, usize) {
     let mut body = Vec::new();
-    main_body(s, l0, cells, scratch, &mut body);
+    main_body(s, owned, l0, cells, scratch, &mut body);
     let mut front = f64::NEG_INFINITY;
     let mut height = 0.0f64;
     let (mut spray, mut fluid) = (0, 0);
-    for i in (0..s.len()).filter(|&i| s.kind[i] == Kind::Fluid) {
+    for i in (0..owned).filter(|&i| s.kind[i] == Kind::Fluid) {
         fluid += 1;
         let p = s.x[i];
         if body[i] {
@@ -104,12 +130,15 @@ pub fn body_front(s: &Particles, l0: f64, cells: &mut CellList, scratch: &mut Ve
             spray += 1;
         }
     }
-    BodyFront {
-        front: front + 0.5 * l0,
-        spray,
-        fluid,
-        height: height + 0.5 * l0,
-    }
+    (front, height, spray, fluid)
+}
+
+/// What one sample reads: the main body and spray, each probe's mean
+/// pressure, the largest fluid speed.
+struct Reading {
+    body: BodyFront,
+    probes: Vec<f64>,
+    speed: f64,
 }
 
 pub struct Metrics {
@@ -117,10 +146,13 @@ pub struct Metrics {
     a: f64,
     tank: f64,
     l0: f64,
-    cells: CellList,
-    scratch: Vec<Vec3>,
+    /// The spray criterion's cell list and the fluid's positions (scratch
+    /// of a tally, which reads the particles only).
+    cells: RefCell<(CellList, Vec<Vec3>)>,
     /// The last sample (front, spray).
     last: Option<BodyFront>,
+    /// Each probe's pressure at the last sample, `p/(ρgH)`.
+    last_probes: Vec<f64>,
     /// `(T, Z)` until the impact.
     front: Vec<(f64, f64)>,
     /// `T` when the front reached the far wall.
@@ -147,9 +179,9 @@ impl Metrics {
             a,
             tank,
             l0,
-            cells: CellList::new(domain, SPRAY_RADIUS * l0)?,
-            scratch: Vec::new(),
+            cells: RefCell::new((CellList::new(domain, SPRAY_RADIUS * l0)?, Vec::new())),
             last: None,
+            last_probes: Vec::new(),
             front: Vec::new(),
             impact: None,
             height: Vec::new(),
@@ -170,24 +202,35 @@ impl Metrics {
         self
     }
 
-    /// The pressure at height `y` on the downstream wall: the mean over the
-    /// fluid and wall particles within `2 l0` of the point `(tank, y)` (a
-    /// sensor-sized patch: single particle pressures are noisy).
-    fn probe(&self, s: &Particles, y: f64) -> f64 {
-        super::measure::patch_mean(s, &Vec3::new(self.tank, y, 0.0), 2.0 * self.l0, 2)
+    /// The point of the probe at height `y` on the downstream wall, whose
+    /// pressure is the mean over the fluid and wall particles within
+    /// `2 l0` (a sensor-sized patch: single particle pressures are noisy).
+    fn probe_at(&self, y: f64) -> Vec3 {
+        Vec3::new(self.tank, y, 0.0)
     }
 
-    fn probe_row(&self, t: f64, s: &Particles) -> Vec<(f64, f64)> {
+    /// The sample `on` stands for, from its tally (a sample on the particles
+    /// tallies them all: the same sums in the same order as one rank's).
+    fn reading(&self, t: f64, on: Sample<'_>) -> Reading {
+        let x = self.totals(t, on);
         let (rho, h) = self.rho_h;
-        self.probes
-            .iter()
-            .map(|&y| {
-                (
-                    lobovsky::time_star(t, self.g, h),
-                    lobovsky::pressure_star(self.probe(s, y), rho, self.g, h),
-                )
+        let probes = (0..self.probes.len())
+            .map(|k| {
+                let (sum, n) = (x.sums[2 + 2 * k], x.sums[3 + 2 * k]);
+                let mean = if n == 0.0 { f64::NAN } else { sum / n };
+                lobovsky::pressure_star(mean, rho, self.g, h)
             })
-            .collect()
+            .collect();
+        Reading {
+            body: BodyFront {
+                front: x.maxima[0] + 0.5 * self.l0,
+                spray: x.sums[0] as usize,
+                fluid: x.sums[1] as usize,
+                height: x.maxima[1] + 0.5 * self.l0,
+            },
+            probes,
+            speed: x.maxima[2],
+        }
     }
 
     /// Writes `front.png`: the run's Z(T) against Martin & Moyce and Koshizuka & Oka.
@@ -224,12 +267,31 @@ impl Metrics {
 }
 
 impl CaseMetrics for Metrics {
+    /// Sums `[spray, fluid, (Σ P, n) of each probe's patch]` and maxima
+    /// `[front x, back-wall height, speed]` of the main body (before their
+    /// `l0/2`), over the first `owned` particles of `s`.
+    fn tally(&self, _t: f64, s: &Particles, owned: usize) -> Option<Tally> {
+        let mut cells = self.cells.borrow_mut();
+        let (cells, scratch) = &mut *cells;
+        let (front, height, spray, fluid) = body_extent(s, owned, self.l0, cells, scratch);
+        let mut sums = vec![spray as f64, fluid as f64];
+        for &y in &self.probes {
+            let (sum, n) = super::measure::patch_sums(s, owned, &self.probe_at(y), 2.0 * self.l0, 2);
+            sums.extend([sum, n as f64]);
+        }
+        let speed = crate::solver::fluid_speed_max(&s.u[..owned], &s.kind[..owned]);
+        Some(Tally {
+            sums,
+            maxima: vec![front, height, speed],
+        })
+    }
+    fn tally_reach(&self) -> Option<f64> {
+        Some(SPRAY_RADIUS * self.l0)
+    }
     fn sample(&mut self, t: f64, on: Sample<'_>) {
-        let s = particles(on);
-        let b = body_front(s, self.l0, &mut self.cells, &mut self.scratch);
+        let Reading { body: b, probes, speed } = self.reading(t, on);
         self.last = Some(b);
         let tt = dam_break::front_time(t, self.g, self.a);
-        let speed = crate::solver::max_speed(s);
         self.speed_max = self.speed_max.max(speed);
         if self.impact.is_none() {
             self.speed_before_impact = self.speed_before_impact.max(speed);
@@ -244,9 +306,11 @@ impl CaseMetrics for Metrics {
             dam_break::height_time(t, self.g, self.a),
             dam_break::height_ratio(b.height, self.a),
         ));
-        for (k, v) in self.probe_row(t, s).into_iter().enumerate() {
-            self.probe_series[k].push(v);
+        let t_star = lobovsky::time_star(t, self.g, self.rho_h.1);
+        for (series, &p) in self.probe_series.iter_mut().zip(&probes) {
+            series.push((t_star, p));
         }
+        self.last_probes = probes;
     }
     fn summary(&self, _t: f64, _s: &Particles) -> serde_json::Value {
         let all = f64::INFINITY;
@@ -294,8 +358,8 @@ impl CaseMetrics for Metrics {
         c.extend(&PROBE_COLUMNS[..self.probes.len()]);
         c.into_iter().map(String::from).collect()
     }
-    fn row(&self, t: f64, on: Sample<'_>) -> Vec<f64> {
-        let s = particles(on);
+    fn row(&self, t: f64, _on: Sample<'_>) -> Vec<f64> {
+        // The row of the sample just taken.
         let b = self.last.unwrap_or(BodyFront {
             front: f64::NAN,
             spray: 0,
@@ -309,7 +373,7 @@ impl CaseMetrics for Metrics {
             dam_break::height_time(t, self.g, self.a),
             dam_break::height_ratio(b.height, self.a),
         ];
-        r.extend(self.probe_row(t, s).into_iter().map(|p| p.1));
+        r.extend((0..self.probes.len()).map(|k| self.last_probes.get(k).copied().unwrap_or(f64::NAN)));
         r
     }
     fn plots(&self, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
@@ -353,19 +417,19 @@ mod tests {
         let mut cells = CellList::new(&d, SPRAY_RADIUS * l0).unwrap();
         let mut scratch = Vec::new();
         let mut p = block(l0, 10, 5);
-        let b = body_front(&p, l0, &mut cells, &mut scratch);
+        let b = body_front(&p, p.len(), l0, &mut cells, &mut scratch);
         assert_eq!((b.spray, b.fluid), (0, 50));
         assert!((b.front - 0.1).abs() < 1e-12, "{}", b.front);
         // One droplet far ahead: spray, and the front stays at the body's edge.
         p.push(Kind::Fluid, Vec3::new(0.6, 0.02, 0.0), Vec3::zeros());
-        let b = body_front(&p, l0, &mut cells, &mut scratch);
+        let b = body_front(&p, p.len(), l0, &mut cells, &mut scratch);
         assert_eq!((b.spray, b.fluid), (1, 51));
         assert!((b.front - 0.1).abs() < 1e-12, "{}", b.front);
         assert!((b.spray_fraction() - 1.0 / 51.0).abs() < 1e-15);
         // A single row (a thin sheet) is body: inside it each particle has 4
         // neighbours within 2.1 l0 (at l0 and 2 l0 each side); the two last at each end have fewer.
         let row = block(l0, 10, 1);
-        let b = body_front(&row, l0, &mut cells, &mut scratch);
+        let b = body_front(&row, row.len(), l0, &mut cells, &mut scratch);
         assert_eq!(b.spray, 4);
     }
 }

@@ -42,7 +42,7 @@ impl Metrics {
 }
 
 impl CaseMetrics for Metrics {
-    fn tally(&self, _t: f64, s: &Particles) -> Option<Tally> {
+    fn tally(&self, _t: f64, s: &Particles, _owned: usize) -> Option<Tally> {
         Some(Tally {
             sums: self.sums(s).to_vec(),
             maxima: Vec::new(),

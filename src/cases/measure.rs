@@ -107,18 +107,26 @@ pub fn load_reference(path: &Path, column: &str) -> Result<Signal, String> {
 /// (a sensor-sized patch: single particle pressures are noisy); NaN when
 /// there are none.
 pub fn patch_mean(s: &Particles, at: &Vec3, r: f64, d: usize) -> f64 {
-    let (mut sum, mut n) = (0.0, 0usize);
-    for i in 0..s.len() {
-        if s.kind[i] != Kind::Dummy && (0..d).map(|k| (s.x[i][k] - at[k]).powi(2)).sum::<f64>().sqrt() < r {
-            sum += s.p[i];
-            n += 1;
-        }
-    }
+    let (sum, n) = patch_sums(s, s.len(), at, r, d);
     if n == 0 {
         f64::NAN
     } else {
         sum / n as f64
     }
+}
+
+/// The sum of the pressures of the fluid and wall particles among the first
+/// `owned` of `s` within `r` of `at` (the first `d` coordinates), in index
+/// order, and their count: [`patch_mean`]'s, which combine over the ranks.
+pub fn patch_sums(s: &Particles, owned: usize, at: &Vec3, r: f64, d: usize) -> (f64, usize) {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for i in 0..owned {
+        if s.kind[i] != Kind::Dummy && (0..d).map(|k| (s.x[i][k] - at[k]).powi(2)).sum::<f64>().sqrt() < r {
+            sum += s.p[i];
+            n += 1;
+        }
+    }
+    (sum, n)
 }
 
 /// What a measurement reads from the particles.

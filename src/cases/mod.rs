@@ -33,18 +33,27 @@ pub enum Sample<'a> {
 /// A case's metrics: sampled after each step, summarised at the end.
 pub trait CaseMetrics {
     /// The sums and maxima that [`CaseMetrics::sample`] and
-    /// [`CaseMetrics::row`] read from the particles `s` (on several ranks,
-    /// one rank's own), or `None` when the case needs every particle in one
-    /// place (the dam break counts neighbours to tell spray): then rank 0
-    /// gathers them.
-    fn tally(&self, _t: f64, _s: &Particles) -> Option<Tally> {
+    /// [`CaseMetrics::row`] read from the first `owned` particles of `s`
+    /// (on several ranks, one rank's own), or `None` when the case needs
+    /// every particle in one place: then rank 0 gathers them. Particles
+    /// past `owned` are other ranks' within [`CaseMetrics::tally_reach`],
+    /// read only as neighbours; there are none for a case without a reach.
+    fn tally(&self, _t: f64, _s: &Particles, _owned: usize) -> Option<Tally> {
+        None
+    }
+    /// How far around a particle its part of the tally reads other
+    /// particles (the dam break counts the neighbours within 2.1 `l0` to
+    /// tell spray), or `None`: each particle's own fields only. On several
+    /// ranks each rank then receives the other ranks' particles within this
+    /// reach of its part before it tallies.
+    fn tally_reach(&self) -> Option<f64> {
         None
     }
     /// The tally a sample stands for: its own, or the particles' (a case
     /// with a tally only).
     fn totals(&self, t: f64, on: Sample<'_>) -> Tally {
         match on {
-            Sample::Particles(s) => self.tally(t, s).unwrap_or_default(),
+            Sample::Particles(s) => self.tally(t, s, s.len()).unwrap_or_default(),
             Sample::Tally(x) => x.clone(),
         }
     }

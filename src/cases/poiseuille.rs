@@ -47,7 +47,7 @@ fn mean(&[n, sum]: &[f64; 2]) -> f64 {
 }
 
 impl CaseMetrics for Metrics {
-    fn tally(&self, _t: f64, s: &Particles) -> Option<Tally> {
+    fn tally(&self, _t: f64, s: &Particles, _owned: usize) -> Option<Tally> {
         Some(Tally {
             sums: self.centreline_sums(s).to_vec(),
             maxima: Vec::new(),

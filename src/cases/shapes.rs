@@ -121,7 +121,7 @@ impl CaseMetrics for Metrics {
             self.start = Some(self.integrals(s));
         }
         if let Some(cells) = self.cells.as_mut() {
-            super::dam_break::main_body(s, self.l0, cells, &mut self.scratch, &mut self.body);
+            super::dam_break::main_body(s, s.len(), self.l0, cells, &mut self.scratch, &mut self.body);
         }
         for m in &mut self.measures {
             m.sample(t, s, self.d, self.l0, &self.body);

@@ -23,7 +23,7 @@ impl Metrics {
 impl CaseMetrics for Metrics {
     /// Sums `[n, Σ| |u| − |u_e| |, Σ|u_e|]` over the fluid (the L1 speed error
     /// of [`TaylorGreen::velocity_errors`], in its order) and the largest speed.
-    fn tally(&self, t: f64, s: &Particles) -> Option<Tally> {
+    fn tally(&self, t: f64, s: &Particles, _owned: usize) -> Option<Tally> {
         let (mut n, mut sum_mag_diff, mut sum_exact) = (0.0, 0.0, 0.0);
         for i in (0..s.len()).filter(|&i| s.kind[i] == Kind::Fluid) {
             let (x, u) = (s.x[i], s.u[i]);

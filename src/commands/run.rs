@@ -565,7 +565,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         // combined); every particle goes to rank 0 only to be written, for a
         // case that needs them all in one place, and at the end.
         let totals = if sampled {
-            combined_tally(session, distributed, metrics.as_ref(), t, &state)?
+            combined_tally(session, ranks.as_ref(), metrics.as_ref(), t, &mut state)?
         } else {
             None
         };
@@ -969,21 +969,34 @@ impl Ranks {
 }
 
 /// The tally of `state` for `metrics`, the largest fluid speed appended to
-/// its maxima (the time series' column); `distributed`: this rank's, summed
-/// and maximised over the ranks (collective: whether there is one is the
-/// case's, the same on every rank). `None` for a case without a tally.
+/// its maxima (the time series' column); on several ranks (`ranks`), this
+/// rank's, summed and maximised over the ranks, with the other ranks'
+/// particles within the case's reach received first and dropped after
+/// (collective: whether there is a tally, and its reach, are the case's,
+/// the same on every rank). `None` for a case without a tally.
 fn combined_tally(
     session: &Session,
-    distributed: bool,
+    ranks: Option<&Ranks>,
     metrics: &dyn CaseMetrics,
     t: f64,
-    state: &Particles,
+    state: &mut Particles,
 ) -> Result<Option<Tally>> {
-    let Some(mut x) = metrics.tally(t, state) else {
+    let owned = state.len();
+    let tallied = match (ranks, metrics.tally_reach()) {
+        (Some(rk), Some(reach)) => {
+            let halo = Halo::build(session, &rk.decomp, state, reach)?;
+            halo.append(state)?;
+            let x = metrics.tally(t, state, owned);
+            parallel::truncate(state, owned);
+            x
+        }
+        _ => metrics.tally(t, state, owned),
+    };
+    let Some(mut x) = tallied else {
         return Ok(None);
     };
     x.maxima.push(crate::solver::max_speed(state));
-    if !distributed {
+    if ranks.is_none() {
         return Ok(Some(x));
     }
     if !x.sums.is_empty() {

@@ -972,7 +972,7 @@ pub fn max_speed(state: &Particles) -> f64 {
 }
 
 /// Largest `|u|` over the fluid particles of `(u, kind)`.
-fn fluid_speed_max(u: &[Vec3], kind: &[Kind]) -> f64 {
+pub(crate) fn fluid_speed_max(u: &[Vec3], kind: &[Kind]) -> f64 {
     // On every core: `max` is exact in any order (and drops a NaN in any order).
     u.par_iter()
         .zip(kind)
