@@ -133,19 +133,41 @@ fn dam_break_on_one_two_and_three_ranks_agree() {
     // particle positions (1e-7 l0, as the states), the spray a count of
     // particles with few neighbours, which each rank takes of its own with
     // the others' within 2.1 l0 received: the same count, or one particle
-    // off where a distance sits at the radius to round-off.
+    // off where a distance sits at the radius to round-off. Front and
+    // height are scaled by the column: x/a and h/(2a), a = 0.146 m.
+    let a = 0.146;
+    let fluid = s[0]["fluid_particles"].as_f64().unwrap();
+    let columns = [
+        ("front_Z", 1e-7 * l0 / a),
+        ("height_eta", 1e-7 * l0 / (2.0 * a)),
+        ("spray_fraction", 1.0 / fluid),
+    ];
+    measured_alike("dam_break", &s, &columns, 50);
+}
+
+/// The columns `(name, bound)` of `tag`'s time series on 2 and 3 ranks
+/// against one rank's (`rows` rows), and the gathers: nothing goes to rank
+/// 0 to be measured, it gathers the start, each frame and snapshot it
+/// writes, and the end, not each step.
+fn measured_alike(tag: &str, summaries: &[serde_json::Value], columns: &[(&str, f64)], rows: usize) {
     let series = |ranks: usize| {
-        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("ranks_dam_break_{ranks}"));
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("ranks_{tag}_{ranks}"));
         let csv = std::fs::read_to_string(dir.join("timeseries.csv")).unwrap();
         let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
-        let col = |name: &str| head.iter().position(|c| *c == name).unwrap();
-        let (front, height, spray) = (col("front_Z"), col("height_eta"), col("spray_fraction"));
-        let rows: Vec<[f64; 3]> = csv
+        let at: Vec<usize> = columns
+            .iter()
+            .map(|(name, _)| {
+                head.iter()
+                    .position(|c| c == name)
+                    .unwrap_or_else(|| panic!("no column {name}"))
+            })
+            .collect();
+        let values: Vec<Vec<f64>> = csv
             .lines()
             .skip(1)
             .map(|l| {
                 let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect();
-                [v[front], v[height], v[spray]]
+                at.iter().map(|&k| v[k]).collect()
             })
             .collect();
         let frames = Pvd::read(&dir.join("frames.pvd")).unwrap().entries().len();
@@ -159,45 +181,64 @@ fn dam_break_on_one_two_and_three_ranks_agree() {
                     .starts_with("snapshot_")
             })
             .count();
-        (rows, frames + snapshots)
+        (values, frames + snapshots)
     };
     let (one, _) = series(1);
-    assert_eq!(one.len(), 50);
-    let fluid = s[0]["fluid_particles"].as_f64().unwrap();
-    // Front and height are scaled by the column: x/a and h/(2a), a = 0.146 m.
-    let a = 0.146;
-    for (k, s) in s.iter().enumerate().skip(1) {
-        let (rows, written) = series(k + 1);
-        for (step, (x, y)) in one.iter().zip(&rows).enumerate() {
-            let what = format!("{} ranks, step {}", k + 1, step + 1);
-            assert!(
-                (x[0] - y[0]).abs() <= 1e-7 * l0 / a,
-                "{what}: front {} against {}",
-                y[0],
-                x[0]
-            );
-            assert!(
-                (x[1] - y[1]).abs() <= 1e-7 * l0 / (2.0 * a),
-                "{what}: height {} against {}",
-                y[1],
-                x[1]
-            );
-            assert!(
-                (x[2] - y[2]).abs() <= 1.0 / fluid,
-                "{what}: spray {} against {}",
-                y[2],
-                x[2]
-            );
+    assert_eq!(one.len(), rows);
+    for (k, s) in summaries.iter().enumerate().skip(1) {
+        let (values, written) = series(k + 1);
+        for (step, (x, y)) in one.iter().zip(&values).enumerate() {
+            for (c, (name, bound)) in columns.iter().enumerate() {
+                assert!(
+                    (x[c] - y[c]).abs() <= *bound,
+                    "{tag}, {} ranks, step {}: {name} {} against {} on one rank",
+                    k + 1,
+                    step + 1,
+                    y[c],
+                    x[c]
+                );
+            }
         }
-        // Nothing goes to rank 0 to be measured: it gathers the start, each
-        // frame and snapshot it writes, and the end, not each of the 50 steps.
         let gathers = s["ranks_division"]["gathers"].as_u64().unwrap() as usize;
         assert!(
             gathers <= written + 1,
-            "{} ranks: {gathers} gathers for {written} frames and snapshots",
+            "{tag}, {} ranks: {gathers} gathers for {written} frames and snapshots",
             k + 1
         );
     }
+}
+
+/// The dam break as a scene of shapes, with a front tracker of its own: its
+/// integrals (sums over each rank's fluid: the kinetic energy, the centre
+/// of mass and the extent to round-off of the states), its front and the
+/// dam break's metrics are measured on the ranks as on one. The
+/// free-surface particles kept inside by the asymmetry test are each
+/// rank's own (a halo particle's are its owner's), to a particle or two
+/// where a test sits at its threshold to round-off.
+#[test]
+fn a_scene_of_shapes_is_measured_on_its_ranks_as_on_one() {
+    let l0 = 0.00365;
+    let s = agree_on_one_two_three(
+        &scene("shapes/dam_break"),
+        &["--max-steps", "50"],
+        "shapes_dam_break",
+        l0,
+    );
+    let fluid = s[0]["fluid_particles"].as_f64().unwrap();
+    let columns = [
+        ("front_x", 1e-7 * l0),
+        ("front_Z", 1e-7 * l0 / 0.146),
+        ("spray_fraction", 1.0 / fluid),
+        ("centre_x", 1e-7 * l0),
+        ("centre_y", 1e-7 * l0),
+        ("extent_x", 2e-7 * l0),
+        (
+            "kinetic_energy",
+            1e-6 * s[0]["metrics"]["kinetic_energy_end"].as_f64().unwrap(),
+        ),
+        ("surface_kept_inside", 2.0),
+    ];
+    measured_alike("shapes_dam_break", &s, &columns, 50);
 }
 
 /// The same dam break cut again whenever the ranks' counts differ

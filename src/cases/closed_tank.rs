@@ -26,9 +26,9 @@ fn mean_pressure(sums: &[f64]) -> f64 {
 }
 
 impl CaseMetrics for Metrics {
-    fn tally(&self, _t: f64, s: &Particles, _owned: usize) -> Option<Tally> {
+    fn tally(&self, _t: f64, s: &Particles, owned: usize) -> Option<Tally> {
         Some(Tally {
-            sums: line_sums(s, 1, |_| true).to_vec(),
+            sums: line_sums(s, 1, |i| i < owned).to_vec(),
             maxima: Vec::new(),
         })
     }

@@ -30,21 +30,22 @@ impl Metrics {
     }
     /// The sums of the line fitted through the pressures of the central half
     /// of each horizontal axis, away from the surface.
-    fn sums(&self, s: &Particles) -> [f64; 5] {
+    /// The line sums of the first `owned` particles of `s`.
+    fn sums(&self, s: &Particles, owned: usize) -> [f64; 5] {
         let (w, h, l0, up) = (self.width, self.exact.depth, self.l0, self.up);
         let central = |i: usize| (0..up).all(|k| (s.x[i][k] - 0.5 * w[k]).abs() < 0.25 * w[k]);
-        line_sums(s, up, |i| central(i) && s.x[i][up] < h - 3.0 * l0)
+        line_sums(s, up, |i| i < owned && central(i) && s.x[i][up] < h - 3.0 * l0)
     }
     /// Fitted (bottom pressure, gradient).
     fn fit(&self, s: &Particles) -> Option<(f64, f64)> {
-        line_fit(&self.sums(s))
+        line_fit(&self.sums(s, s.len()))
     }
 }
 
 impl CaseMetrics for Metrics {
-    fn tally(&self, _t: f64, s: &Particles, _owned: usize) -> Option<Tally> {
+    fn tally(&self, _t: f64, s: &Particles, owned: usize) -> Option<Tally> {
         Some(Tally {
-            sums: self.sums(s).to_vec(),
+            sums: self.sums(s, owned).to_vec(),
             maxima: Vec::new(),
         })
     }

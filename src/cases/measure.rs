@@ -203,22 +203,38 @@ impl Measurement {
         matches!(self.reads, Reads::Front { .. })
     }
 
-    /// The measurement on `s` in `d` dimensions; `body` flags the main
-    /// body's particles (fronts only).
-    pub fn value(&self, s: &Particles, d: usize, l0: f64, body: &[bool]) -> f64 {
+    /// How many sums and maxima [`Measurement::tally_into`] gives.
+    pub fn parts(&self) -> (usize, usize) {
+        match self.reads {
+            Reads::Front { .. } => (0, 1),
+            Reads::Probe { .. } => (2, 0),
+            Reads::Kernel { .. } | Reads::Gauge { .. } => (1, 0),
+        }
+    }
+
+    /// The measurement's sums and maxima over the first `owned` particles
+    /// of `s` in `d` dimensions, appended to `sums` and `maxima`: they
+    /// combine over the ranks, and [`Measurement::value_of`] makes the value
+    /// of them. `body` flags the main body's particles (fronts only).
+    pub fn tally_into(
+        &self,
+        (s, owned): (&Particles, usize),
+        d: usize,
+        body: &[bool],
+        sums: &mut Vec<f64>,
+        maxima: &mut Vec<f64>,
+    ) {
         match &self.reads {
-            Reads::Front { axis, sign } => {
-                let far = (0..s.len())
+            Reads::Front { axis, sign } => maxima.push(
+                (0..owned)
                     .filter(|&i| body.get(i).copied().unwrap_or(false))
                     .map(|i| sign * s.x[i][*axis])
-                    .fold(f64::NEG_INFINITY, f64::max);
-                if far.is_finite() {
-                    sign * (far + 0.5 * l0)
-                } else {
-                    f64::NAN
-                }
+                    .fold(f64::NEG_INFINITY, f64::max),
+            ),
+            Reads::Probe { at, r } => {
+                let (sum, n) = patch_sums(s, owned, at, *r, d);
+                sums.extend([sum, n as f64]);
             }
-            Reads::Probe { at, r } => patch_mean(s, at, *r, d),
             Reads::Kernel { at, r } => {
                 // Wendland C2: α (1 − q)⁴ (1 + 4q), α = 7/(π r²) in 2D, 21/(2π r³) in 3D.
                 let alpha = if d == 2 {
@@ -226,26 +242,24 @@ impl Measurement {
                 } else {
                     21.0 / (2.0 * std::f64::consts::PI * r * r * r)
                 };
-                (0..s.len())
-                    .filter(|&i| s.kind[i] == Kind::Fluid)
-                    .map(|i| {
-                        let q = (0..d).map(|k| (s.x[i][k] - at[k]).powi(2)).sum::<f64>().sqrt() / r;
-                        if q < 1.0 {
-                            alpha * (1.0 - q).powi(4) * (1.0 + 4.0 * q) * s.p[i]
-                        } else {
-                            0.0
-                        }
-                    })
-                    .sum::<f64>()
-                    * l0.powi(d as i32)
+                sums.push(
+                    (0..owned)
+                        .filter(|&i| s.kind[i] == Kind::Fluid)
+                        .map(|i| {
+                            let q = (0..d).map(|k| (s.x[i][k] - at[k]).powi(2)).sum::<f64>().sqrt() / r;
+                            if q < 1.0 {
+                                alpha * (1.0 - q).powi(4) * (1.0 + 4.0 * q) * s.p[i]
+                            } else {
+                                0.0
+                            }
+                        })
+                        .sum::<f64>(),
+                );
             }
             Reads::Gauge { at, r } => {
                 // h = l0^d Σ w(ρ_i) / ∫ w over the horizontal section, ρ_i the
                 // horizontal distance to the line and w the Wendland C2 profile
-                // (1 − q)⁴ (1 + 4q), q = ρ/R: ∫ w = 2R/3 across a 2D strip,
-                // π R²/7 over a 3D disc. The weight's lattice sum is within
-                // 0.7 % of the integral at R = 3 l0 (the default) whatever the
-                // line's place on the lattice, where a sharp cut-off's is not.
+                // (1 − q)⁴ (1 + 4q), q = ρ/R (the section in `value_of`).
                 let h = d - 1;
                 let w = |q: f64| {
                     if q < 1.0 {
@@ -254,25 +268,64 @@ impl Measurement {
                         0.0
                     }
                 };
-                let sum: f64 = (0..s.len())
-                    .filter(|&i| s.kind[i] == Kind::Fluid)
-                    .map(|i| w((0..h).map(|k| (s.x[i][k] - at[k]).powi(2)).sum::<f64>().sqrt() / r))
-                    .sum();
+                sums.push(
+                    (0..owned)
+                        .filter(|&i| s.kind[i] == Kind::Fluid)
+                        .map(|i| w((0..h).map(|k| (s.x[i][k] - at[k]).powi(2)).sum::<f64>().sqrt() / r))
+                        .sum(),
+                );
+            }
+        }
+    }
+
+    /// The value of the measurement's sums and maxima (those of
+    /// [`Measurement::tally_into`], over every particle).
+    pub fn value_of(&self, sums: &[f64], maxima: &[f64], d: usize, l0: f64) -> f64 {
+        match &self.reads {
+            Reads::Front { sign, .. } => {
+                let far = maxima[0];
+                if far.is_finite() {
+                    sign * (far + 0.5 * l0)
+                } else {
+                    f64::NAN
+                }
+            }
+            Reads::Probe { .. } => {
+                let (sum, n) = (sums[0], sums[1]);
+                if n == 0.0 {
+                    f64::NAN
+                } else {
+                    sum / n
+                }
+            }
+            Reads::Kernel { .. } => sums[0] * l0.powi(d as i32),
+            Reads::Gauge { r, .. } => {
+                // ∫ w = 2R/3 across a 2D strip, π R²/7 over a 3D disc. The
+                // weight's lattice sum is within 0.7 % of the integral at
+                // R = 3 l0 (the default) whatever the line's place on the
+                // lattice, where a sharp cut-off's is not.
                 let section = if d == 2 {
                     2.0 * r / 3.0
                 } else {
                     std::f64::consts::PI * r * r / 7.0
                 };
-                sum * l0.powi(d as i32) / section
+                sums[0] * l0.powi(d as i32) / section
             }
         }
     }
 
-    pub fn sample(&mut self, t: f64, s: &Particles, d: usize, l0: f64, body: &[bool]) {
+    /// The measurement on every particle of `s` (`body` as for `tally_into`).
+    pub fn value(&self, s: &Particles, d: usize, l0: f64, body: &[bool]) -> f64 {
+        let (mut sums, mut maxima) = (Vec::new(), Vec::new());
+        self.tally_into((s, s.len()), d, body, &mut sums, &mut maxima);
+        self.value_of(&sums, &maxima, d, l0)
+    }
+
+    /// Adds the value `v` at time `t` to the series (once a time).
+    pub fn push(&mut self, t: f64, v: f64) {
         if self.series.t.last().is_some_and(|&last| t <= last) {
             return;
         }
-        let v = self.value(s, d, l0, body);
         self.series.t.push(t);
         self.series.v.push(v);
     }

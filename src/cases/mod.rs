@@ -36,8 +36,8 @@ pub trait CaseMetrics {
     /// [`CaseMetrics::row`] read from the first `owned` particles of `s`
     /// (on several ranks, one rank's own), or `None` when the case needs
     /// every particle in one place: then rank 0 gathers them. Particles
-    /// past `owned` are other ranks' within [`CaseMetrics::tally_reach`],
-    /// read only as neighbours; there are none for a case without a reach.
+    /// past `owned` are other ranks' within [`CaseMetrics::tally_reach`]
+    /// (of this case or of one it is measured with), read only as neighbours.
     fn tally(&self, _t: f64, _s: &Particles, _owned: usize) -> Option<Tally> {
         None
     }
@@ -74,15 +74,6 @@ pub trait CaseMetrics {
     /// Times at which the run writes a PNG snapshot of the particles, with their names.
     fn snapshot_times(&self) -> Vec<(String, f64)> {
         Vec::new()
-    }
-}
-
-/// The particles of a sample of a case without a tally (the run gathers
-/// them for such a case).
-pub(crate) fn particles<'a>(on: Sample<'a>) -> &'a Particles {
-    match on {
-        Sample::Particles(s) => s,
-        Sample::Tally(_) => unreachable!("a case without a tally is sampled on its particles"),
     }
 }
 
@@ -130,13 +121,50 @@ pub fn metrics_for(scene: &Scene, setup: &Setup) -> anyhow::Result<Box<dyn CaseM
 /// A known case's metrics and a scene of shapes' own, in that order.
 struct Both(Box<dyn CaseMetrics>, shapes::Metrics);
 
+impl Both {
+    /// The scene's own sample and the known case's: a combined tally is
+    /// the scene's (its length fixed by its measurements) then the case's.
+    fn split(&self, on: Sample<'_>) -> (Option<Tally>, Option<Tally>) {
+        match on {
+            Sample::Particles(_) => (None, None),
+            Sample::Tally(x) => {
+                let (s, m) = self.1.parts();
+                let part = |a: &[f64], b: &[f64]| Tally {
+                    sums: a.to_vec(),
+                    maxima: b.to_vec(),
+                };
+                (
+                    Some(part(&x.sums[..s], &x.maxima[..m])),
+                    Some(part(&x.sums[s..], &x.maxima[m..])),
+                )
+            }
+        }
+    }
+}
+
+/// `on`, or the part `x` of its tally.
+fn part<'a>(on: Sample<'a>, x: &'a Option<Tally>) -> Sample<'a> {
+    x.as_ref().map_or(on, Sample::Tally)
+}
+
 impl CaseMetrics for Both {
-    // No tally: a shapes scene's own metrics have none (its integrals are
-    // about the centre of mass, its fronts count neighbours), so `Both` is
-    // sampled on the gathered particles.
+    fn tally(&self, t: f64, s: &Particles, owned: usize) -> Option<Tally> {
+        let mut x = self.1.tally(t, s, owned)?;
+        let y = self.0.tally(t, s, owned)?;
+        x.sums.extend(y.sums);
+        x.maxima.extend(y.maxima);
+        Some(x)
+    }
+    fn tally_reach(&self) -> Option<f64> {
+        match (self.0.tally_reach(), self.1.tally_reach()) {
+            (Some(a), Some(b)) => Some(a.max(b)),
+            (a, b) => a.or(b),
+        }
+    }
     fn sample(&mut self, t: f64, on: Sample<'_>) {
-        self.0.sample(t, on);
-        self.1.sample(t, on);
+        let (own, known) = self.split(on);
+        self.0.sample(t, part(on, &known));
+        self.1.sample(t, part(on, &own));
     }
     fn summary(&self, t: f64, state: &Particles) -> serde_json::Value {
         // The known case's fields win: a measurement named like one of them
@@ -155,8 +183,9 @@ impl CaseMetrics for Both {
         c
     }
     fn row(&self, t: f64, on: Sample<'_>) -> Vec<f64> {
-        let mut r = self.0.row(t, on);
-        r.extend(self.1.row(t, on));
+        let (own, known) = self.split(on);
+        let mut r = self.0.row(t, part(on, &known));
+        r.extend(self.1.row(t, part(on, &own)));
         r
     }
     fn plots(&self, dir: &std::path::Path) -> anyhow::Result<Vec<std::path::PathBuf>> {

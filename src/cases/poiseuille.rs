@@ -18,10 +18,11 @@ impl Metrics {
         }
     }
     /// `[n, Σu_x]` over the fluid particles within l0 of the centre line.
-    fn centreline_sums(&self, s: &Particles) -> [f64; 2] {
+    /// `[n, Σ u_x]` over the first `owned` particles of `s`.
+    fn centreline_sums(&self, s: &Particles, owned: usize) -> [f64; 2] {
         let c = 0.5 * self.exact.l;
         let (mut n, mut sum) = (0.0, 0.0);
-        for i in (0..s.len()).filter(|&i| s.kind[i] == Kind::Fluid && (s.x[i].y - c).abs() < self.l0) {
+        for i in (0..owned).filter(|&i| s.kind[i] == Kind::Fluid && (s.x[i].y - c).abs() < self.l0) {
             n += 1.0;
             sum += s.u[i].x;
         }
@@ -29,7 +30,7 @@ impl Metrics {
     }
     /// Mean x-velocity of the fluid particles within l0 of the centre line.
     fn centreline(&self, s: &Particles) -> f64 {
-        mean(&self.centreline_sums(s))
+        mean(&self.centreline_sums(s, s.len()))
     }
     /// max |u − u_exact(y, t)| / u0 over the fluid.
     fn profile_error(&self, t: f64, s: &Particles) -> f64 {
@@ -47,9 +48,9 @@ fn mean(&[n, sum]: &[f64; 2]) -> f64 {
 }
 
 impl CaseMetrics for Metrics {
-    fn tally(&self, _t: f64, s: &Particles, _owned: usize) -> Option<Tally> {
+    fn tally(&self, _t: f64, s: &Particles, owned: usize) -> Option<Tally> {
         Some(Tally {
-            sums: self.centreline_sums(s).to_vec(),
+            sums: self.centreline_sums(s, owned).to_vec(),
             maxima: Vec::new(),
         })
     }

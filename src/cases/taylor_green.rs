@@ -23,9 +23,9 @@ impl Metrics {
 impl CaseMetrics for Metrics {
     /// Sums `[n, Σ| |u| − |u_e| |, Σ|u_e|]` over the fluid (the L1 speed error
     /// of [`TaylorGreen::velocity_errors`], in its order) and the largest speed.
-    fn tally(&self, t: f64, s: &Particles, _owned: usize) -> Option<Tally> {
+    fn tally(&self, t: f64, s: &Particles, owned: usize) -> Option<Tally> {
         let (mut n, mut sum_mag_diff, mut sum_exact) = (0.0, 0.0, 0.0);
-        for i in (0..s.len()).filter(|&i| s.kind[i] == Kind::Fluid) {
+        for i in (0..owned).filter(|&i| s.kind[i] == Kind::Fluid) {
             let (x, u) = (s.x[i], s.u[i]);
             let (_, mag_diff, speed_e) = self.exact.speed_error(t, [x.x, x.y], [u.x, u.y]);
             sum_mag_diff += mag_diff;
@@ -34,7 +34,7 @@ impl CaseMetrics for Metrics {
         }
         Some(Tally {
             sums: vec![n, sum_mag_diff, sum_exact],
-            maxima: vec![crate::solver::max_speed(s)],
+            maxima: vec![crate::solver::fluid_speed_max(&s.u[..owned], &s.kind[..owned])],
         })
     }
     fn sample(&mut self, t: f64, on: Sample<'_>) {

@@ -13,9 +13,10 @@
 //! rank after rank; the halo's pressures after the solve come from their
 //! owners (a second, one-value exchange). After the step the halo is
 //! dropped and particles that crossed into another part move there
-//! ([`migrate`]). Output and measurements gather every particle onto rank 0
-//! in id order ([`Gatherer`]): files and checkpoints do not depend on the
-//! number of ranks.
+//! ([`migrate`]). Measurements are sums and maxima over each rank's own
+//! particles, combined by reductions (`CaseMetrics::tally`); output gathers
+//! every particle onto rank 0 in id order ([`Gatherer`]): files and
+//! checkpoints do not depend on the number of ranks.
 
 pub mod decomposition;
 pub mod exchange;

@@ -78,8 +78,15 @@ impl SurfaceDetector {
     }
 
     /// Marks `out[i]` for the free-surface particles among `kind` (dummies
-    /// never are), its sums in `work`.
-    pub fn detect(&self, pairs: PairView<'_>, kind: &[Kind], out: &mut [bool], work: &mut Workspace) -> SurfaceCounts {
+    /// never are), its sums in `work`; counts them among the first `owned`
+    /// (on several ranks the rest are other ranks', counted there).
+    pub fn detect(
+        &self,
+        pairs: PairView<'_>,
+        (kind, owned): (&[Kind], usize),
+        out: &mut [bool],
+        work: &mut Workspace,
+    ) -> SurfaceCounts {
         let n = kind.len();
         let start = SurfaceSums {
             sum: self.self_w,
@@ -134,7 +141,8 @@ impl SurfaceDetector {
                         candidate && !balanced
                     }
                 };
-                (usize::from(*o), usize::from(kept))
+                let mine = i < owned;
+                (usize::from(*o && mine), usize::from(kept && mine))
             })
             .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
         SurfaceCounts { marked, kept_inside }
@@ -199,7 +207,7 @@ mod tests {
         let kind = vec![Kind::Fluid; x.len()];
         for a in [0.0, 0.2] {
             let mut fs = vec![false; x.len()];
-            detector(a).detect(pairs.all(), &kind, &mut fs, &mut Workspace::default());
+            detector(a).detect(pairs.all(), (&kind, kind.len()), &mut fs, &mut Workspace::default());
             for (k, p) in x.iter().enumerate() {
                 let edge = p.x < 1.0 || p.y < 1.0 || p.x > 11.0 || p.y > 9.0;
                 assert_eq!(fs[k], edge, "asymmetry {a}: particle at {p:?}");
@@ -234,11 +242,11 @@ mod tests {
         let kind = vec![Kind::Fluid; x.len()];
         let deep = |p: &Vec3| p.x > 3.0 && p.y > 3.0 && p.x < 17.0 && p.y < 17.0;
         let mut plain = vec![false; x.len()];
-        detector(0.0).detect(pairs.all(), &kind, &mut plain, &mut Workspace::default());
+        detector(0.0).detect(pairs.all(), (&kind, kind.len()), &mut plain, &mut Workspace::default());
         let plain_inside = (0..x.len()).filter(|&k| deep(&x[k]) && plain[k]).count();
         assert!(plain_inside > 0, "n < β n0 alone marks particles deep inside");
         let mut fs = vec![false; x.len()];
-        let c = detector(0.2).detect(pairs.all(), &kind, &mut fs, &mut Workspace::default());
+        let c = detector(0.2).detect(pairs.all(), (&kind, kind.len()), &mut fs, &mut Workspace::default());
         let inside = (0..x.len()).filter(|&k| deep(&x[k]) && fs[k]).count();
         assert_eq!(
             inside, 0,

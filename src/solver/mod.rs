@@ -561,7 +561,8 @@ impl<'s> Projection<'s> {
         let mut surface = SurfaceCounts::default();
         if let Some(det) = self.surface.as_ref() {
             self.runs.free_surface += 1;
-            surface = det.detect(self.pairs.all(), &state.kind, &mut state.free_surface, &mut self.work);
+            let kind = (&state.kind[..], owned);
+            surface = det.detect(self.pairs.all(), kind, &mut state.free_surface, &mut self.work);
         }
         // The unknowns: fluid and wall particles off the free surface; with
         // mirror walls the wall particles are images of the fluid, not unknowns.
