@@ -241,6 +241,91 @@ fn a_scene_of_shapes_is_measured_on_its_ranks_as_on_one() {
     measured_alike("shapes_dam_break", &s, &columns, 50);
 }
 
+/// `--frames-per-rank`: each rank writes its own particles of every frame
+/// and rank 0 a `.pvtu` of the pieces; the pieces together are the frame
+/// one rank writes whole (to the states' bounds, in id order), each piece
+/// a rank's share, and no frame is gathered to rank 0.
+#[test]
+fn frames_written_by_every_rank_are_the_one_rank_frames() {
+    let l0 = 0.0073;
+    let extra = ["--spacing", "0.0073", "--max-steps", "30"];
+    let (whole, _) = run_on(1, &scene("dam_break"), &extra, "pieces");
+    let dir = scratch("ranks_pieces_split");
+    let (ok, o, e) = run(mpirun(2)
+        .arg("run")
+        .arg(scene("dam_break"))
+        .args(extra)
+        .args(["--frames-per-rank", "--quiet", "--out"])
+        .arg(&dir)
+        .args(["--", "-ksp_rtol", "1e-12"]));
+    assert!(ok, "--frames-per-rank on 2 ranks failed:\n{o}\n{e}");
+    let pvd = Pvd::read(&dir.join("frames.pvd")).unwrap();
+    let one = Pvd::read(&Path::new(env!("CARGO_TARGET_TMPDIR")).join("ranks_pieces_1/frames.pvd")).unwrap();
+    assert_eq!(pvd.entries().len(), one.entries().len(), "frames");
+    for (time, file) in pvd.entries() {
+        assert!(file.ends_with(".pvtu"), "{file} at t = {time}: not a frame in pieces");
+        let pieces = mpsph::output::vtu::pvtu_pieces(&dir.join(file)).unwrap();
+        assert_eq!(pieces.len(), 2, "{file}: pieces");
+        let sizes: Vec<usize> = pieces.iter().map(|p| read_vtu(p).unwrap().particles.len()).collect();
+        assert!(
+            sizes.iter().all(|&n| n > 0),
+            "{file}: a rank wrote no particle: {sizes:?}"
+        );
+    }
+    let last = mpsph::output::read_frame(&dir.join(&pvd.entries().last().unwrap().1)).unwrap();
+    same_state(&whole, &last, "frames in pieces on 2 ranks against one rank's", l0);
+    let s = read_json(&dir.join("summary.json"));
+    let snapshots = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .starts_with("snapshot_")
+        })
+        .count();
+    // The start (the first sample), the snapshots and the end: no frame.
+    let gathers = s["ranks_division"]["gathers"].as_u64().unwrap() as usize;
+    assert!(
+        gathers <= snapshots + 2,
+        "{gathers} gathers for {snapshots} snapshots and {} frames",
+        pvd.entries().len()
+    );
+}
+
+/// A piece that cannot be written (a folder in its place on rank 1) stops
+/// both ranks after that frame with one diagnosis naming the rank, the
+/// frame and the reason; the index lists only the frames written whole.
+#[test]
+fn a_piece_that_cannot_be_written_stops_every_rank_with_the_reason() {
+    let dir = scratch("ranks_pieces_blocked");
+    std::fs::create_dir_all(dir.join("frame_000001_1.vtu")).unwrap();
+    let (ok, _, e) = run(mpirun(2)
+        .arg("run")
+        .arg(scene("dam_break"))
+        .args([
+            "--spacing",
+            "0.0073",
+            "--max-steps",
+            "30",
+            "--frames-per-rank",
+            "--force",
+            "--quiet",
+            "--out",
+        ])
+        .arg(&dir));
+    assert!(!ok, "the run went on without rank 1's piece");
+    assert!(
+        e.contains("frame 1: rank 1 could not write its piece: cannot rename") && e.contains("Is a directory"),
+        "{e}"
+    );
+    assert!(!e.contains("MPI_ABORT"), "a rank was aborted: {e}");
+    let pvd = Pvd::read(&dir.join("frames.pvd")).unwrap();
+    assert_eq!(pvd.entries().len(), 1, "{:?}", pvd.entries());
+    assert!(!dir.join("frame_000001.pvtu").exists());
+}
+
 /// The same dam break cut again whenever the ranks' counts differ
 /// (`--rebalance-above 1`): new cuts in the middle of the run, each a
 /// migration of whole parts of the domain, change nothing in the answer.

@@ -74,6 +74,13 @@ pub struct RunArgs {
     /// rebalances whenever the counts differ at all).
     #[arg(long, value_name = "RATIO", default_value_t = DEFAULT_REBALANCE_ABOVE)]
     pub rebalance_above: f64,
+    /// On several MPI ranks: each rank writes its own particles of each frame
+    /// (`frame_K_R.vtu`, rank R) and rank 0 an index of them (`frame_K.pvtu`,
+    /// in `frames.pvd`), which ParaView opens as one data set: no frame goes
+    /// through rank 0. Checkpoints, snapshots, the end and a failed run's
+    /// last good state are still gathered. One rank writes whole frames.
+    #[arg(long)]
+    pub frames_per_rank: bool,
     /// Test hook: after this step, set one fluid particle's pressure to NaN
     /// (exercises the NaN detection end to end; not for production runs).
     #[arg(long, hide = true, value_name = "STEP")]
@@ -381,6 +388,16 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         (None, None) => None,
     };
     let mut frames = folder.as_ref().map(Frames::new);
+    let pieces = ranks.is_some() && args.frames_per_rank;
+    if pieces {
+        // Every rank writes into the folder rank 0 has just made (or cleared).
+        session.barrier()?;
+    }
+    let mut frame_writer = FrameWriter {
+        session,
+        pieces,
+        root: folder_path.clone(),
+    };
     let mut columns: Vec<String> = SOLVER_COLUMNS.iter().map(|s| s.to_string()).collect();
     columns.extend(
         [
@@ -453,9 +470,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
     if measures {
         metrics.sample(t, Sample::Particles(if distributed { &whole } else { &state }));
     }
-    if let Some(fr) = frames.as_mut() {
-        fr.write(if distributed { &whole } else { &state }, t, step as u64)?;
-    }
+    frame_writer.write(&mut frames, (&state, &whole), t, step)?;
     let max_steps = args.max_steps.unwrap_or(usize::MAX);
     // This rank's particles before the step (on rank 0, every particle once
     // gathered after a failure).
@@ -575,7 +590,14 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
             solver.release_buffers();
         }
         if let Some(rk) = ranks.as_mut() {
-            if (sampled && totals.is_none()) || last || frame_due || snapshot_due || checkpoint_due || stop[0] > 0.0 {
+            let frame_gathered = frame_due && !pieces;
+            if (sampled && totals.is_none())
+                || last
+                || frame_gathered
+                || snapshot_due
+                || checkpoint_due
+                || stop[0] > 0.0
+            {
                 rk.gather(session, &state, total, &mut whole)?;
             }
         }
@@ -619,9 +641,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
             ts.row(&row)?;
         }
         if frame_due {
-            if let Some(fr) = frames.as_mut() {
-                fr.write(here, t, step as u64)?;
-            }
+            frame_writer.write(&mut frames, (&state, &whole), t, step)?;
             next_frame += frame_dt;
         }
         while snapshots.first().is_some_and(|s| t >= s.1 * (1.0 - 1e-9)) {
@@ -1004,6 +1024,60 @@ fn combined_tally(
     }
     session.allreduce_max(&mut x.maxima)?;
     Ok(Some(x))
+}
+
+/// Writes the run's regular frames: whole, from rank 0 (`frames`) with
+/// every particle (`state` on one rank, `whole` gathered on several), or
+/// with `--frames-per-rank` each rank's own `state` as its piece, then
+/// rank 0's index (collective).
+struct FrameWriter<'s> {
+    session: &'s Session,
+    pieces: bool,
+    /// The output folder (every rank's path to it).
+    root: PathBuf,
+}
+
+impl FrameWriter<'_> {
+    fn write(
+        &mut self,
+        frames: &mut Option<Frames>,
+        (state, whole): (&Particles, &Particles),
+        t: f64,
+        step: usize,
+    ) -> Result<()> {
+        let session = self.session;
+        if !self.pieces {
+            if let Some(fr) = frames.as_mut() {
+                fr.write(if session.size() > 1 { whole } else { state }, t, step as u64)?;
+            }
+            return Ok(());
+        }
+        // The frame's number is rank 0's count.
+        let mut k = [frames.as_ref().map_or(0.0, |f| f.len() as f64)];
+        session.allreduce_max(&mut k)?;
+        let k = k[0] as usize;
+        let rank = session.rank();
+        let written = crate::output::write_piece(&self.root, k, rank, state, t, step as u64);
+        // The highest rank that could not write its piece, plus one.
+        let mut failed = [if written.is_err() { (rank + 1) as f64 } else { 0.0 }];
+        session.allreduce_max(&mut failed)?;
+        if failed[0] > 0.0 {
+            // Every rank stops here; each says what it knows (main).
+            let r = failed[0] as usize - 1;
+            let message = match written {
+                Err(e) => format!("frame {k}: rank {rank} could not write its piece: {e:#}"),
+                Ok(_) if rank == 0 => format!("frame {k}: rank {r} could not write its piece (rank {r} says why)"),
+                Ok(_) => format!(
+                    "rank {rank}: stopped with the other ranks (rank {r} could not write its piece of frame {k})"
+                ),
+            };
+            return Err(anyhow::Error::new(parallel::Collective { message }));
+        }
+        if let Some(fr) = frames.as_mut() {
+            fr.write_parallel(session.size(), t, step as u64)?;
+        }
+        Ok(())
+    }
 }
 
 /// Most particles on one rank over the mean.

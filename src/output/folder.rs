@@ -84,6 +84,16 @@ impl OutputFolder {
         self.root.join(Self::frame_name(k))
     }
 
+    /// `frame_000042.pvtu`: the index of frame `k` written in pieces, one a rank.
+    pub fn parallel_frame_name(k: usize) -> String {
+        format!("frame_{k:06}.pvtu")
+    }
+
+    /// `frame_000042_3.vtu`: rank 3's piece of frame `k`.
+    pub fn frame_piece_name(k: usize, rank: usize) -> String {
+        format!("frame_{k:06}_{rank}.vtu")
+    }
+
     pub fn pvd_path(&self) -> PathBuf {
         self.root.join(PVD)
     }
@@ -122,7 +132,16 @@ pub fn is_run_file(name: &str) -> bool {
     };
     let plain_ext = |e: &str| !e.is_empty() && e.bytes().all(|b| b.is_ascii_alphanumeric());
     [PVD, TIMESERIES, SUMMARY].contains(&name)
-        || numbered("frame_", &|e| e == "vtu")
+        || numbered("frame_", &|e| e == "vtu" || e == "pvtu")
+        || name
+            .strip_prefix("frame_")
+            .and_then(|r| r.strip_suffix(".vtu"))
+            .and_then(|r| r.split_once('_'))
+            .is_some_and(|(k, rank)| {
+                [k, rank]
+                    .iter()
+                    .all(|d| !d.is_empty() && d.bytes().all(|b| b.is_ascii_digit()))
+            })
         || numbered("checkpoint_", &plain_ext)
         || name
             .strip_prefix("plot_")
@@ -178,16 +197,19 @@ mod tests {
             "checkpoint_000010.bin",
             "plot_pressure.png",
             ".frame_000001.vtu.tmp4242",
+            "frame_000002.pvtu",
+            "frame_000002_1.vtu",
         ];
         let user = [
             "notes.txt",
             "scene.toml",
             "frame_x.vtu",
             "frames.pvd.bak",
+            "frame_000002_x.vtu",
             ".notes.txt.tmp1",
             "sub",
         ];
-        for n in run.iter().chain(&run2).chain(&user[..5]) {
+        for n in run.iter().chain(&run2).chain(&user[..6]) {
             std::fs::write(d.join(n), "x").unwrap();
         }
         let f = OutputFolder::create(&d, true).unwrap();

@@ -102,11 +102,9 @@ pub fn check_lengths(p: &Particles) -> Result<()> {
     Ok(())
 }
 
-/// Writes `particles` at simulated `time` and `step` to `path`, atomically.
-pub fn write_vtu(path: &Path, particles: &Particles, time: f64, step: u64) -> Result<()> {
-    check_lengths(particles).with_context(|| format!("cannot write {}", path.display()))?;
-    let n = particles.len();
-    let point_data = vec![
+/// The point data of a frame, in file order (the `.pvtu` lists the same).
+fn point_arrays(particles: &Particles) -> Vec<Array<'_>> {
+    vec![
         Array {
             name: "velocity",
             vtk_type: "Float64",
@@ -143,7 +141,14 @@ pub fn write_vtu(path: &Path, particles: &Particles, time: f64, step: u64) -> Re
             components: 1,
             values: Values::U32(&particles.id),
         },
-    ];
+    ]
+}
+
+/// Writes `particles` at simulated `time` and `step` to `path`, atomically.
+pub fn write_vtu(path: &Path, particles: &Particles, time: f64, step: u64) -> Result<()> {
+    check_lengths(particles).with_context(|| format!("cannot write {}", path.display()))?;
+    let n = particles.len();
+    let point_data = point_arrays(particles);
     let points = Array {
         name: "Points",
         vtk_type: "Float64",
@@ -221,6 +226,93 @@ pub fn write_vtu(path: &Path, particles: &Particles, time: f64, step: u64) -> Re
     };
     body().with_context(|| format!("cannot write {}", path.display()))?;
     f.commit()
+}
+
+/// Writes the index of a frame divided into `pieces` (`.vtu` files written
+/// by [`write_vtu`], named relative to `path`'s folder), atomically: a VTK
+/// XML PUnstructuredGrid, which ParaView opens as one data set.
+pub fn write_pvtu(path: &Path, pieces: &[String], time: f64, step: u64) -> Result<()> {
+    let empty = Particles::default();
+    let mut xml = String::new();
+    xml.push_str("<?xml version=\"1.0\"?>\n");
+    xml.push_str(
+        "<VTKFile type=\"PUnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\">\n",
+    );
+    xml.push_str("  <PUnstructuredGrid GhostLevel=\"0\">\n");
+    // The time, as in each piece (ParaView reads a frame's time from the `.pvd`).
+    xml.push_str(&format!("    <!-- TimeValue {time:e} Step {step} -->\n"));
+    xml.push_str("    <PPointData Scalars=\"pressure\" Vectors=\"velocity\">\n");
+    for a in point_arrays(&empty) {
+        xml.push_str(&format!(
+            "      <PDataArray type=\"{}\" Name=\"{}\" NumberOfComponents=\"{}\"/>\n",
+            a.vtk_type, a.name, a.components
+        ));
+    }
+    xml.push_str("    </PPointData>\n    <PPoints>\n");
+    xml.push_str("      <PDataArray type=\"Float64\" Name=\"Points\" NumberOfComponents=\"3\"/>\n");
+    xml.push_str("    </PPoints>\n");
+    for p in pieces {
+        ensure!(
+            !p.contains(['"', '<', '>', '&']),
+            "cannot write {}: piece name {p:?} needs XML escaping",
+            path.display()
+        );
+        xml.push_str(&format!("    <Piece Source=\"{p}\"/>\n"));
+    }
+    xml.push_str("  </PUnstructuredGrid>\n</VTKFile>\n");
+    super::write_atomic(path, xml.as_bytes())
+}
+
+/// The pieces a `.pvtu` written by [`write_pvtu`] names, as paths.
+pub fn pvtu_pieces(path: &Path) -> Result<Vec<std::path::PathBuf>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    ensure!(
+        text.contains("<VTKFile type=\"PUnstructuredGrid\"") && text.trim_end().ends_with("</VTKFile>"),
+        "{} is not a PVTU file written by mpsph",
+        path.display()
+    );
+    let dir = path.parent().unwrap_or(Path::new("."));
+    Ok(text
+        .match_indices("<Piece ")
+        .filter_map(|(i, _)| element(&text[i..], "<Piece ").and_then(|t| attribute(t, "Source")))
+        .map(|s| dir.join(s))
+        .collect())
+}
+
+/// Reads a frame: a `.vtu` ([`read_vtu`]), or a `.pvtu` and its pieces,
+/// the particles of every piece in id order (as a frame written whole).
+pub fn read_frame(path: &Path) -> Result<VtuData> {
+    if path.extension().is_none_or(|e| e != "pvtu") {
+        return read_vtu(path);
+    }
+    let mut all: Option<VtuData> = None;
+    for piece in pvtu_pieces(path)? {
+        let d = read_vtu(&piece)?;
+        match all.as_mut() {
+            None => all = Some(d),
+            Some(a) => {
+                ensure!(
+                    (a.time, a.step) == (d.time, d.step),
+                    "{}: piece {} is of another step",
+                    path.display(),
+                    piece.display()
+                );
+                let (p, q) = (&mut a.particles, d.particles);
+                p.id.extend(q.id);
+                p.kind.extend(q.kind);
+                p.x.extend(q.x);
+                p.u.extend(q.u);
+                p.p.extend(q.p);
+                p.n.extend(q.n);
+                p.free_surface.extend(q.free_surface);
+            }
+        }
+    }
+    let mut all = all.with_context(|| format!("{} names no piece", path.display()))?;
+    let mut order: Vec<usize> = (0..all.particles.len()).collect();
+    order.sort_by_key(|&k| all.particles.id[k]);
+    all.particles.permute(&order);
+    Ok(all)
 }
 
 /// Reads a file written by [`write_vtu`].
