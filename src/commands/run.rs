@@ -350,7 +350,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         );
     }
     // Beyond one rank each holds the particles of its part of the domain
-    // (crate::parallel); rank 0 gathers them all for output and measurements.
+    // (crate::parallel); rank 0 gathers them all for output.
     let total = state.len();
     let mut ranks = if session.size() > 1 {
         let (r, k) = (session.rank(), session.size());
