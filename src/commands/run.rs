@@ -471,6 +471,12 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         metrics.sample(t, Sample::Particles(if distributed { &whole } else { &state }));
     }
     frame_writer.write(&mut frames, (&state, &whole), t, step)?;
+    if let Some(rk) = ranks.as_mut() {
+        // The start's gather has served the first sample and frame: freed
+        // before the first step, whose peak it added to (on rank 0 every
+        // particle of the run and the gather's buffers, 180 MB at 9·10⁵).
+        rk.release(&mut whole);
+    }
     let max_steps = args.max_steps.unwrap_or(usize::MAX);
     // This rank's particles before the step (on rank 0, every particle once
     // gathered after a failure).
