@@ -145,6 +145,20 @@ fn dam_break_on_one_two_and_three_ranks_agree() {
     measured_alike("dam_break", &s, &columns, 50);
 }
 
+/// The PNG snapshots a run wrote into `dir`.
+fn snapshots_in(dir: &Path) -> usize {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .starts_with("snapshot_")
+        })
+        .count()
+}
+
 /// The columns `(name, bound)` of `tag`'s time series on 2 and 3 ranks
 /// against one rank's (`rows` rows), and the gathers: nothing goes to rank
 /// 0 to be measured, it gathers the start, each frame and snapshot it
@@ -171,17 +185,7 @@ fn measured_alike(tag: &str, summaries: &[serde_json::Value], columns: &[(&str, 
             })
             .collect();
         let frames = Pvd::read(&dir.join("frames.pvd")).unwrap().entries().len();
-        let snapshots = std::fs::read_dir(&dir)
-            .unwrap()
-            .filter(|e| {
-                e.as_ref()
-                    .unwrap()
-                    .file_name()
-                    .to_string_lossy()
-                    .starts_with("snapshot_")
-            })
-            .count();
-        (values, frames + snapshots)
+        (values, frames + snapshots_in(&dir))
     };
     let (one, _) = series(1);
     assert_eq!(one.len(), rows);
@@ -275,16 +279,7 @@ fn frames_written_by_every_rank_are_the_one_rank_frames() {
     let last = mpsph::output::read_frame(&dir.join(&pvd.entries().last().unwrap().1)).unwrap();
     same_state(&whole, &last, "frames in pieces on 2 ranks against one rank's", l0);
     let s = read_json(&dir.join("summary.json"));
-    let snapshots = std::fs::read_dir(&dir)
-        .unwrap()
-        .filter(|e| {
-            e.as_ref()
-                .unwrap()
-                .file_name()
-                .to_string_lossy()
-                .starts_with("snapshot_")
-        })
-        .count();
+    let snapshots = snapshots_in(&dir);
     // The start (the first sample), the snapshots and the end: no frame.
     let gathers = s["ranks_division"]["gathers"].as_u64().unwrap() as usize;
     assert!(
