@@ -15,6 +15,7 @@ int mpsph_allreduce_sum_i64(long long *inout, int n) {
 MPI_Datatype mpsph_mpi_double(void) { return MPI_DOUBLE; }
 MPI_Datatype mpsph_mpiu_int(void) { return MPIU_INT; }
 MPI_Op mpsph_mpi_replace(void) { return MPI_REPLACE; }
+MPI_Op mpsph_mpi_max(void) { return MPI_MAX; }
 int mpsph_type_f64_block(int n, MPI_Datatype *t) {
   int rc = MPI_Type_contiguous(n, MPI_DOUBLE, t);
   if (rc) return rc;

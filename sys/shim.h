@@ -16,6 +16,7 @@ int mpsph_allreduce_sum_i64(long long *inout, int n);
 MPI_Datatype mpsph_mpi_double(void);
 MPI_Datatype mpsph_mpiu_int(void);
 MPI_Op mpsph_mpi_replace(void);
+MPI_Op mpsph_mpi_max(void);
 /* n contiguous doubles as one MPI datatype, committed (free with mpsph_type_free). */
 int mpsph_type_f64_block(int n, MPI_Datatype *t);
 int mpsph_type_free(MPI_Datatype *t);

@@ -602,6 +602,86 @@ fn implicit_viscosity_on_one_two_and_three_ranks_agrees() {
     }
 }
 
+/// Two pools with a free surface, and between them water sealed in a
+/// cavity of a solid (walls as PPE rows): the cavity's rows reach no known
+/// value, a floating group, pinned (`ppe_floating`, 144 rows: its water
+/// and walls) on one rank by a search of the rows. On 2 ranks the cut runs
+/// through the middle of the cavity (162 of its particles on each side)
+/// and the search goes on across it through a star forest: the same rows
+/// pinned, the same answer. (Unpinned, the group left the distributed
+/// matrix singular, and the run failed.)
+#[test]
+fn a_floating_group_across_ranks_is_pinned_as_on_one() {
+    let dir = scratch("ranks_floating_scene");
+    let file = dir.join("sealed_cavity.toml");
+    std::fs::write(&file, SEALED_CAVITY).unwrap();
+    let s = agree_on_one_two_three(&file, &["--max-steps", "4"], "floating", 0.01);
+    measured_alike("floating", &s, &[("ppe_floating", 0.0)], 4);
+    let csv = std::fs::read_to_string(Path::new(env!("CARGO_TARGET_TMPDIR")).join("ranks_floating_1/timeseries.csv"))
+        .unwrap();
+    let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = head.iter().position(|c| *c == "ppe_floating").unwrap();
+    for l in csv.lines().skip(1) {
+        let pinned: f64 = l.split(',').nth(col).unwrap().parse().unwrap();
+        assert_eq!(pinned, 144.0, "rows pinned: {l}");
+    }
+}
+
+const SEALED_CAVITY: &str = r#"title = "Two pools, and water sealed in a cavity of a solid between them"
+spacing = 0.01
+
+[case]
+kind = "shapes"
+wall_layers = 4
+container = { lo = [0.0, 0.0], hi = [1.2, 0.5], open = ["+y"] }
+domain = { lo = [-0.04, -0.04], hi = [1.24, 0.6] }
+
+[[case.fluid]]
+shape = "box"
+lo = [0.0, 0.0]
+hi = [0.4, 0.1]
+
+[[case.fluid]]
+shape = "box"
+lo = [0.8, 0.0]
+hi = [1.2, 0.1]
+
+[[case.fluid]]
+shape = "box"
+lo = [0.55, 0.25]
+hi = [0.65, 0.35]
+
+[[case.solid]]
+shape = "box"
+lo = [0.51, 0.21]
+hi = [0.69, 0.39]
+
+[[case.solid]]
+shape = "box"
+lo = [0.55, 0.25]
+hi = [0.65, 0.35]
+subtract = true
+
+[fluid]
+density = 1000.0
+viscosity = 1.0e-6
+gravity = 9.81
+
+[method]
+kind = "mps"
+
+[time]
+end = 0.05
+courant = 0.2
+
+[pressure]
+walls = "rows"
+
+[free_surface]
+beta = 0.97
+asymmetry = 0.2
+"#;
+
 /// The ranks `mpirun` (process `launcher`) started: (rank, process id).
 fn ranks_of(launcher: u32) -> Vec<(usize, u32)> {
     let mut found = Vec::new();

@@ -200,20 +200,46 @@ impl<'s> StarForest<'s> {
     /// Copies every leaf's block to its root (each root with at most one leaf).
     pub fn reduce_replace(&self, block: usize, leaves: &[f64], roots: &mut [f64]) -> Result<()> {
         self.lengths("PetscSFReduceBegin", block, roots.len(), leaves.len())?;
-        let ops = [
-            ("PetscSFReduceBegin", ffi::PetscSFReduceBegin as SfOp),
-            ("PetscSFReduceEnd", ffi::PetscSFReduceEnd as SfOp),
-        ];
-        self.replace(ops, block, leaves, roots)
+        // SAFETY: returns the predefined handle.
+        let op = unsafe { ffi::mpsph_mpi_replace() };
+        self.move_with(Self::REDUCE, op, block, leaves, roots)
     }
+
+    /// Each root becomes the largest of itself and its leaves (any number of
+    /// leaves a root), value by value.
+    pub fn reduce_max(&self, leaves: &[f64], roots: &mut [f64]) -> Result<()> {
+        self.lengths("PetscSFReduceBegin", 1, roots.len(), leaves.len())?;
+        // SAFETY: returns the predefined handle.
+        let op = unsafe { ffi::mpsph_mpi_max() };
+        // One double a value: MPI_MAX is defined on MPI_DOUBLE, not on a block type.
+        self.move_with(Self::REDUCE, op, 1, leaves, roots)
+    }
+
+    const REDUCE: [(&'static str, SfOp); 2] = [
+        ("PetscSFReduceBegin", ffi::PetscSFReduceBegin as SfOp),
+        ("PetscSFReduceEnd", ffi::PetscSFReduceEnd as SfOp),
+    ];
 
     /// A begin/end pair moving `from` into `to` with `MPI_REPLACE`.
     fn replace(&self, ops: [(&'static str, SfOp); 2], block: usize, from: &[f64], to: &mut [f64]) -> Result<()> {
+        // SAFETY: returns the predefined handle.
+        let op = unsafe { ffi::mpsph_mpi_replace() };
+        self.move_with(ops, op, block, from, to)
+    }
+
+    /// A begin/end pair moving `from` into `to`, combined by `op`.
+    fn move_with(
+        &self,
+        ops: [(&'static str, SfOp); 2],
+        op: ffi::MPI_Op,
+        block: usize,
+        from: &[f64],
+        to: &mut [f64],
+    ) -> Result<()> {
         let unit = BlockType::new(block)?;
         let (f, t) = (from.as_ptr() as *const c_void, to.as_mut_ptr() as *mut c_void);
         // SAFETY: buffers of the lengths the callers checked, alive across begin and end.
         unsafe {
-            let op = ffi::mpsph_mpi_replace();
             for (call, sf_op) in ops {
                 check(call, sf_op(self.raw, unit.raw, f, t, op))?;
             }

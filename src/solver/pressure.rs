@@ -15,7 +15,7 @@ use super::mirror::MirrorEntry;
 use crate::operators::{Factors, PairCoefficients};
 use crate::pair_list::{as_atomic_f64, as_atomic_i32, PairView, Radial, MIN_PARTICLES_PER_TASK};
 use crate::parallel::Halo;
-use crate::petsc::{ArrayBin, Ksp, KspConfig, Matrix, NullSpace, Session, SolveStats, Vector};
+use crate::petsc::{ArrayBin, Ksp, KspConfig, Matrix, NullSpace, Session, SolveStats, StarForest, Vector};
 use crate::workspace::Workspace;
 use anyhow::{Context, Result};
 use rayon::prelude::*;
@@ -504,19 +504,30 @@ impl<'s> PressureSolver<'s> {
         // a later step (more than the merged entries).
         cols.truncate(w);
         vals.truncate(w);
-        let floating = if dirichlet_neighbour && diag == 0.0 && size == 1 {
-            let pinned: Vec<f64> = self.particle_of.iter().map(|&i| known[i as usize]).collect();
-            let csr = (&compact_ptr[..], &cols[..], &mut vals[..]);
-            b.write(|rhs| pin_floating_groups(csr, &self.touches_known, &pinned, rhs))?
-        } else {
-            0
-        };
         if size > 1 {
             // Every rank's rows: one known value anywhere makes the matrix regular.
             let mut any = [f64::from(u8::from(dirichlet_neighbour))];
             self.session.allreduce_max(&mut any)?;
             dirichlet_neighbour = any[0] > 0.0;
         }
+        let floating = if dirichlet_neighbour && diag == 0.0 {
+            // Groups of unknowns no known value reaches, on any rank: pinned.
+            let pinned: Vec<f64> = self.particle_of.iter().map(|&i| known[i as usize]).collect();
+            let reached = if size == 1 {
+                reached_rows((&compact_ptr, &cols), &self.touches_known)
+            } else {
+                reached_across(self.session, first, (&compact_ptr, &cols), &self.touches_known)?
+            };
+            let csr = (&compact_ptr[..], &cols[..], &mut vals[..]);
+            let here = b.write(|rhs| pin_unreached(csr, first, &reached, &pinned, rhs))?;
+            let mut all = [here as f64];
+            if size > 1 {
+                self.session.allreduce_sum(&mut all)?;
+            }
+            all[0] as usize
+        } else {
+            0
+        };
         let singular = !dirichlet_neighbour && diag == 0.0;
         // The stages' scratch is idle until the correction: freed before the
         // AMG setup and the solve (80 bytes a particle in 2D; mapped again
@@ -696,17 +707,24 @@ impl<'s> PressureSolver<'s> {
 /// drop the free-surface criterion left without a surface particle) make
 /// the matrix singular: each such group is pinned to its rows' `pinned`
 /// values (`P = 0`, a spray drop), its rows the identity. `touches[k]`: row
-/// `k` has a known neighbour. One rank only (the search needs every row).
-/// Returns how many rows were pinned.
+/// `k` has a known neighbour. Returns how many rows were pinned.
+#[cfg(test)]
 fn pin_floating_groups(
     (ptr, cols, vals): (&[i32], &[i32], &mut [f64]),
     touches: &[bool],
     pinned: &[f64],
     rhs: &mut [f64],
 ) -> usize {
-    let m = ptr.len() - 1;
+    let reached = reached_rows((ptr, cols), touches);
+    pin_unreached((ptr, cols, vals), 0, &reached, pinned, rhs)
+}
+
+/// The rows (CSR `ptr`, `cols`, one rank's every row) that a known value
+/// reaches through the pattern: from the rows that touch one (`touches`),
+/// each reached row's columns, and theirs.
+fn reached_rows((ptr, cols): (&[i32], &[i32]), touches: &[bool]) -> Vec<bool> {
     let mut reached = touches.to_vec();
-    let mut stack: Vec<usize> = (0..m).filter(|&k| reached[k]).collect();
+    let mut stack: Vec<usize> = (0..reached.len()).filter(|&k| reached[k]).collect();
     while let Some(k) = stack.pop() {
         for &c in &cols[ptr[k] as usize..ptr[k + 1] as usize] {
             let c = c as usize;
@@ -716,10 +734,90 @@ fn pin_floating_groups(
             }
         }
     }
+    reached
+}
+
+/// [`reached_rows`] on several ranks: this rank's rows (`ptr`, global
+/// `cols`, the first numbered `first`; rows numbered rank after rank) that
+/// a known value on any rank reaches. Each rank searches its own rows; the
+/// other ranks' rows it reaches go to their owners through a star forest
+/// (`MPI_MAX` of a flag), which search on from them, until no rank reaches
+/// a new row. A group of unknowns crosses the cuts a few times at most, so
+/// this takes a few rounds.
+fn reached_across(
+    session: &Session,
+    first: usize,
+    (ptr, cols): (&[i32], &[i32]),
+    touches: &[bool],
+) -> Result<Vec<bool>> {
+    let m = ptr.len() - 1;
+    let mut counts = vec![0.0; session.size()];
+    counts[session.rank()] = m as f64;
+    session.allreduce_sum(&mut counts)?;
+    let mut start = vec![0usize];
+    for c in &counts {
+        start.push(start.last().copied().unwrap_or(0) + *c as usize);
+    }
+    let own = first as i32..(first + m) as i32;
+    // Other ranks' rows among the columns, and where each lives.
+    let mut ghosts: Vec<i32> = cols.iter().copied().filter(|c| !own.contains(c)).collect();
+    ghosts.sort_unstable();
+    ghosts.dedup();
+    let remote: Vec<(usize, usize)> = ghosts
+        .iter()
+        .map(|&g| {
+            let r = start.partition_point(|&s| s <= g as usize) - 1;
+            (r, g as usize - start[r])
+        })
+        .collect();
+    let sf = StarForest::new(session, m, &remote)?;
+    let mut reached = touches.to_vec();
+    let mut stack: Vec<usize> = (0..m).filter(|&k| reached[k]).collect();
+    let mut ghost_reached = vec![0.0; ghosts.len()];
+    let mut incoming = vec![0.0; m];
+    loop {
+        while let Some(k) = stack.pop() {
+            for &c in &cols[ptr[k] as usize..ptr[k + 1] as usize] {
+                if own.contains(&c) {
+                    let l = (c - first as i32) as usize;
+                    if !reached[l] {
+                        reached[l] = true;
+                        stack.push(l);
+                    }
+                } else if let Ok(g) = ghosts.binary_search(&c) {
+                    ghost_reached[g] = 1.0;
+                }
+            }
+        }
+        incoming.fill(0.0);
+        sf.reduce_max(&ghost_reached, &mut incoming)?;
+        stack.extend((0..m).filter(|&k| incoming[k] > 0.0 && !reached[k]));
+        for &k in &stack {
+            reached[k] = true;
+        }
+        let mut more = [stack.len() as f64];
+        session.allreduce_max(&mut more)?;
+        if more[0] == 0.0 {
+            return Ok(reached);
+        }
+    }
+}
+
+/// Pins the rows that are not `reached` (this rank's, the first numbered
+/// `first`): the identity, the right-hand side their `pinned` values.
+/// Returns how many.
+fn pin_unreached(
+    (ptr, cols, vals): (&[i32], &[i32], &mut [f64]),
+    first: usize,
+    reached: &[bool],
+    pinned: &[f64],
+    rhs: &mut [f64],
+) -> usize {
+    let m = ptr.len() - 1;
     let mut count = 0;
     for k in (0..m).filter(|&k| !reached[k]) {
         for e in ptr[k] as usize..ptr[k + 1] as usize {
-            vals[e] = if cols[e] as usize == k { 1.0 } else { 0.0 };
+            vals[e] = if cols[e] as usize == first + k { 1.0 } else { 0.0 };
         }
         rhs[k] = pinned[k];
         count += 1;
