@@ -54,7 +54,8 @@ impl BodyFront {
 /// water: fluid with at least [`BODY_NEIGHBOURS`] fluid neighbours within
 /// `SPRAY_RADIUS · l0` among all of `s` (false for walls, spray and the
 /// particles past `owned`: other ranks', within that radius of this rank's
-/// part, read only as neighbours). `cells` as for [`body_front`]; `x` is
+/// part, read only as neighbours). `cells` is a cell list of radius
+/// `SPRAY_RADIUS · l0` over the case's domain; `x` is
 /// scratch (the fluid's positions). The neighbours are counted on every
 /// core around each particle, with no list of pairs kept (32 bytes a pair,
 /// about 480 a particle in 2D).
@@ -86,19 +87,6 @@ pub fn main_body(s: &Particles, owned: usize, l0: f64, cells: &mut CellList, x: 
     out.resize(s.len(), false);
     for (k, &i) in fluid[..own].iter().enumerate() {
         out[i] = count[k] >= BODY_NEIGHBOURS;
-    }
-}
-
-/// Front and spray of the fluid among the first `owned` particles of `s`
-/// (see the module documentation; the rest as for [`main_body`]). `cells`
-/// is a cell list of radius `SPRAY_RADIUS · l0` over the case's domain.
-pub fn body_front(s: &Particles, owned: usize, l0: f64, cells: &mut CellList, scratch: &mut Vec<Vec3>) -> BodyFront {
-    let (front, height, spray, fluid) = body_extent(s, owned, l0, cells, scratch);
-    BodyFront {
-        front: front + 0.5 * l0,
-        spray,
-        fluid,
-        height: height + 0.5 * l0,
     }
 }
 
@@ -216,8 +204,7 @@ impl Metrics {
         let (rho, h) = self.rho_h;
         let probes = (0..self.probes.len())
             .map(|k| {
-                let (sum, n) = (x.sums[2 + 2 * k], x.sums[3 + 2 * k]);
-                let mean = if n == 0.0 { f64::NAN } else { sum / n };
+                let mean = super::measure::patch_mean(x.sums[2 + 2 * k], x.sums[3 + 2 * k]);
                 lobovsky::pressure_star(mean, rho, self.g, h)
             })
             .collect();
@@ -393,6 +380,19 @@ impl CaseMetrics for Metrics {
 mod tests {
     use super::*;
     use crate::geometry::Dim;
+
+    /// Front and spray of the fluid among the first `owned` particles of `s`
+    /// (see the module documentation; the rest as for [`main_body`]). `cells`
+    /// is a cell list of radius `SPRAY_RADIUS · l0` over the case's domain.
+    fn body_front(s: &Particles, owned: usize, l0: f64, cells: &mut CellList, scratch: &mut Vec<Vec3>) -> BodyFront {
+        let (front, height, spray, fluid) = body_extent(s, owned, l0, cells, scratch);
+        BodyFront {
+            front: front + 0.5 * l0,
+            spray,
+            fluid,
+            height: height + 0.5 * l0,
+        }
+    }
 
     fn block(l0: f64, nx: usize, ny: usize) -> Particles {
         let mut p = Particles::default();

@@ -103,21 +103,20 @@ pub fn load_reference(path: &Path, column: &str) -> Result<Signal, String> {
     Ok(s)
 }
 
-/// The mean pressure of the fluid and wall particles within `r` of `at`
-/// (a sensor-sized patch: single particle pressures are noisy); NaN when
-/// there are none.
-pub fn patch_mean(s: &Particles, at: &Vec3, r: f64, d: usize) -> f64 {
-    let (sum, n) = patch_sums(s, s.len(), at, r, d);
-    if n == 0 {
+/// The mean of a patch's [`patch_sums`]: NaN when it holds no particle.
+pub fn patch_mean(sum: f64, n: f64) -> f64 {
+    if n == 0.0 {
         f64::NAN
     } else {
-        sum / n as f64
+        sum / n
     }
 }
 
 /// The sum of the pressures of the fluid and wall particles among the first
 /// `owned` of `s` within `r` of `at` (the first `d` coordinates), in index
-/// order, and their count: [`patch_mean`]'s, which combine over the ranks.
+/// order, and their count: sums that combine over the ranks ([`patch_mean`]
+/// of them is the patch's mean pressure, a sensor-sized patch: single
+/// particle pressures are noisy).
 pub fn patch_sums(s: &Particles, owned: usize, at: &Vec3, r: f64, d: usize) -> (f64, usize) {
     let (mut sum, mut n) = (0.0, 0usize);
     for i in 0..owned {
@@ -290,14 +289,7 @@ impl Measurement {
                     f64::NAN
                 }
             }
-            Reads::Probe { .. } => {
-                let (sum, n) = (sums[0], sums[1]);
-                if n == 0.0 {
-                    f64::NAN
-                } else {
-                    sum / n
-                }
-            }
+            Reads::Probe { .. } => patch_mean(sums[0], sums[1]),
             Reads::Kernel { .. } => sums[0] * l0.powi(d as i32),
             Reads::Gauge { r, .. } => {
                 // ∫ w = 2R/3 across a 2D strip, π R²/7 over a 3D disc. The
