@@ -743,7 +743,8 @@ fn reached_rows((ptr, cols): (&[i32], &[i32]), touches: &[bool]) -> Vec<bool> {
 /// other ranks' rows it reaches go to their owners through a star forest
 /// (`MPI_MAX` of a flag), which search on from them, until no rank reaches
 /// a new row. A group of unknowns crosses the cuts a few times at most, so
-/// this takes a few rounds.
+/// this takes a few rounds; none when each rank's own search reaches all
+/// its rows.
 fn reached_across(
     session: &Session,
     first: usize,
@@ -751,6 +752,28 @@ fn reached_across(
     touches: &[bool],
 ) -> Result<Vec<bool>> {
     let m = ptr.len() - 1;
+    let own = first as i32..(first + m) as i32;
+    // Most often a known value on its own rank reaches every row (each
+    // rank's part of the water has its own free surface): then one search
+    // of the rank's own rows and one reduction settle it.
+    let mut reached = touches.to_vec();
+    let mut stack: Vec<usize> = (0..m).filter(|&k| reached[k]).collect();
+    while let Some(k) = stack.pop() {
+        for &c in &cols[ptr[k] as usize..ptr[k + 1] as usize] {
+            if own.contains(&c) {
+                let l = (c - first as i32) as usize;
+                if !reached[l] {
+                    reached[l] = true;
+                    stack.push(l);
+                }
+            }
+        }
+    }
+    let mut left = [f64::from(u8::from(reached.iter().any(|&r| !r)))];
+    session.allreduce_max(&mut left)?;
+    if left[0] == 0.0 {
+        return Ok(reached);
+    }
     let mut counts = vec![0.0; session.size()];
     counts[session.rank()] = m as f64;
     session.allreduce_sum(&mut counts)?;
@@ -758,7 +781,6 @@ fn reached_across(
     for c in &counts {
         start.push(start.last().copied().unwrap_or(0) + *c as usize);
     }
-    let own = first as i32..(first + m) as i32;
     // Other ranks' rows among the columns, and where each lives.
     let mut ghosts: Vec<i32> = cols.iter().copied().filter(|c| !own.contains(c)).collect();
     ghosts.sort_unstable();
@@ -771,9 +793,17 @@ fn reached_across(
         })
         .collect();
     let sf = StarForest::new(session, m, &remote)?;
-    let mut reached = touches.to_vec();
-    let mut stack: Vec<usize> = (0..m).filter(|&k| reached[k]).collect();
+    // The other ranks' rows the rows reached so far reach; then rounds.
     let mut ghost_reached = vec![0.0; ghosts.len()];
+    for k in (0..m).filter(|&k| reached[k]) {
+        for c in &cols[ptr[k] as usize..ptr[k + 1] as usize] {
+            if !own.contains(c) {
+                if let Ok(g) = ghosts.binary_search(c) {
+                    ghost_reached[g] = 1.0;
+                }
+            }
+        }
+    }
     let mut incoming = vec![0.0; m];
     loop {
         while let Some(k) = stack.pop() {
