@@ -393,7 +393,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         // Every rank writes into the folder rank 0 has just made (or cleared).
         session.barrier()?;
     }
-    let mut frame_writer = FrameWriter {
+    let frame_writer = FrameWriter {
         session,
         pieces,
         root: folder_path.clone(),
@@ -1045,7 +1045,7 @@ struct FrameWriter<'s> {
 
 impl FrameWriter<'_> {
     fn write(
-        &mut self,
+        &self,
         frames: &mut Option<Frames>,
         (state, whole): (&Particles, &Particles),
         t: f64,

@@ -725,16 +725,34 @@ fn pin_floating_groups(
 fn reached_rows((ptr, cols): (&[i32], &[i32]), touches: &[bool]) -> Vec<bool> {
     let mut reached = touches.to_vec();
     let mut stack: Vec<usize> = (0..reached.len()).filter(|&k| reached[k]).collect();
+    search_on((ptr, cols), 0, &mut reached, &mut stack, |_| {});
+    reached
+}
+
+/// Searches on from the rows on `stack` (marked in `reached`): each row's
+/// columns among this rank's rows (numbered from `first`) are reached in
+/// turn, and `other(c)` is told each column `c` of another rank's row.
+fn search_on(
+    (ptr, cols): (&[i32], &[i32]),
+    first: usize,
+    reached: &mut [bool],
+    stack: &mut Vec<usize>,
+    mut other: impl FnMut(i32),
+) {
+    let own = first as i32..(first + reached.len()) as i32;
     while let Some(k) = stack.pop() {
         for &c in &cols[ptr[k] as usize..ptr[k + 1] as usize] {
-            let c = c as usize;
-            if !reached[c] {
-                reached[c] = true;
-                stack.push(c);
+            if own.contains(&c) {
+                let l = (c - first as i32) as usize;
+                if !reached[l] {
+                    reached[l] = true;
+                    stack.push(l);
+                }
+            } else {
+                other(c);
             }
         }
     }
-    reached
 }
 
 /// [`reached_rows`] on several ranks: this rank's rows (`ptr`, global
@@ -755,20 +773,12 @@ fn reached_across(
     let own = first as i32..(first + m) as i32;
     // Most often a known value on its own rank reaches every row (each
     // rank's part of the water has its own free surface): then one search
-    // of the rank's own rows and one reduction settle it.
+    // of the rank's own rows and one reduction settle it. The other ranks'
+    // rows it reaches wait in `pending` for the rounds.
     let mut reached = touches.to_vec();
     let mut stack: Vec<usize> = (0..m).filter(|&k| reached[k]).collect();
-    while let Some(k) = stack.pop() {
-        for &c in &cols[ptr[k] as usize..ptr[k + 1] as usize] {
-            if own.contains(&c) {
-                let l = (c - first as i32) as usize;
-                if !reached[l] {
-                    reached[l] = true;
-                    stack.push(l);
-                }
-            }
-        }
-    }
+    let mut pending = Vec::new();
+    search_on((ptr, cols), first, &mut reached, &mut stack, |c| pending.push(c));
     let mut left = [f64::from(u8::from(reached.iter().any(|&r| !r)))];
     session.allreduce_max(&mut left)?;
     if left[0] == 0.0 {
@@ -793,32 +803,21 @@ fn reached_across(
         })
         .collect();
     let sf = StarForest::new(session, m, &remote)?;
-    // The other ranks' rows the rows reached so far reach; then rounds.
     let mut ghost_reached = vec![0.0; ghosts.len()];
-    for k in (0..m).filter(|&k| reached[k]) {
-        for c in &cols[ptr[k] as usize..ptr[k + 1] as usize] {
-            if !own.contains(c) {
-                if let Ok(g) = ghosts.binary_search(c) {
-                    ghost_reached[g] = 1.0;
-                }
-            }
+    // Flags the other rank's row `c` as reached.
+    let mark = |ghost_reached: &mut [f64], c: i32| {
+        if let Ok(g) = ghosts.binary_search(&c) {
+            ghost_reached[g] = 1.0;
         }
+    };
+    for c in pending {
+        mark(&mut ghost_reached, c);
     }
     let mut incoming = vec![0.0; m];
     loop {
-        while let Some(k) = stack.pop() {
-            for &c in &cols[ptr[k] as usize..ptr[k + 1] as usize] {
-                if own.contains(&c) {
-                    let l = (c - first as i32) as usize;
-                    if !reached[l] {
-                        reached[l] = true;
-                        stack.push(l);
-                    }
-                } else if let Ok(g) = ghosts.binary_search(&c) {
-                    ghost_reached[g] = 1.0;
-                }
-            }
-        }
+        search_on((ptr, cols), first, &mut reached, &mut stack, |c| {
+            mark(&mut ghost_reached, c)
+        });
         incoming.fill(0.0);
         sf.reduce_max(&ghost_reached, &mut incoming)?;
         stack.extend((0..m).filter(|&k| incoming[k] > 0.0 && !reached[k]));
