@@ -2,7 +2,7 @@
 //! session per process, so this binary has a single test that runs every
 //! check in order on one session.
 
-use mpsph::petsc::{ArrayBin, Ksp, KspConfig, Matrix, NullSpace, Session};
+use mpsph::petsc::{ArrayBin, Ksp, KspConfig, Matrix, NullSpace, RowsWithRoom, Session};
 
 /// 1D Laplacian −u'' (Dirichlet) on `n` points, as triplets.
 fn laplacian_1d(n: usize) -> (Vec<i32>, Vec<i32>, Vec<f64>) {
@@ -147,11 +147,61 @@ fn safe_layer() {
     let (c3, v3) = bin.take();
     assert!(c3.is_empty() && v3.is_empty() && c3.capacity() == cols.len() + 100 && bin.held().is_none());
     let first = Matrix::from_csr_values_recycled(&s, ptr.clone(), cols.clone(), vals.clone(), &bin).unwrap();
-    let second = Matrix::from_csr_values_recycled(&s, ptr, [cols.clone(), vec![0; 7]].concat(), vals.clone(), &bin);
+    let second =
+        Matrix::from_csr_values_recycled(&s, ptr.clone(), [cols.clone(), vec![0; 7]].concat(), vals.clone(), &bin);
     assert!(second.is_err(), "bad arrays accepted");
     assert_eq!(bin.held(), None, "a refused matrix's arrays are freed, not binned");
     drop(first);
     assert_eq!(bin.held(), Some((cols.len(), vals.len())));
+
+    // Rows with room (the PPE's: each row the first of its slots, unused
+    // slots after it, some rows full) close up into the same operator, and
+    // their arrays keep every slot's room in the bin.
+    let bin = ArrayBin::default();
+    let (mut start, mut len, mut rc, mut rv) = (vec![0i32], Vec::new(), Vec::new(), Vec::new());
+    for i in 0..m {
+        let (a, e) = (ptr[i] as usize, ptr[i + 1] as usize);
+        let room = i % 3;
+        rc.extend_from_slice(&cols[a..e]);
+        rv.extend_from_slice(&vals[a..e]);
+        rc.extend(std::iter::repeat_n(-1, room));
+        rv.extend(std::iter::repeat_n(f64::NAN, room));
+        len.push((e - a) as i32);
+        start.push(rc.len() as i32);
+    }
+    let slots = rc.len();
+    let rows = |start: &[i32], len: &[i32], rc: &[i32]| RowsWithRoom {
+        start: start.to_vec(),
+        len: len.to_vec(),
+        cols: rc.to_vec(),
+        vals: rv.clone(),
+    };
+    let roomy = Matrix::from_rows_recycled(&s, rows(&start, &len, &rc), &bin).unwrap();
+    let mut y_room = roomy.create_vector().unwrap();
+    roomy.mult(&xm, &mut y_room).unwrap();
+    assert_eq!(y_room.to_local_vec().unwrap(), y_arr, "rows with room, same product");
+    drop(roomy);
+    assert_eq!(bin.held().map(|(c, _)| c >= slots), Some(true), "the slots' room kept");
+    let mut long = len.clone();
+    long[3] += 1;
+    let e = Matrix::from_rows_recycled(&s, rows(&start, &long, &rc), &bin)
+        .err()
+        .expect("a row longer than its slots accepted");
+    assert!(
+        e.message.contains("local row 3") && e.message.contains("fit its slots"),
+        "{e}"
+    );
+    let mut unused_read = rc.clone();
+    unused_read[start[2] as usize - 1] = 0;
+    let mut all = len.clone();
+    all[1] += 1;
+    let e = Matrix::from_rows_recycled(&s, rows(&start, &all, &unused_read), &bin)
+        .err()
+        .expect("an unsorted row accepted");
+    assert!(
+        e.message.contains("local row 1: columns not strictly increasing"),
+        "{e}"
+    );
 
     // A solve, its stats, and a negative reason turned into an error.
     let mut b = a.create_vector().unwrap();

@@ -10,7 +10,6 @@ use super::nullspace::NullSpace;
 use super::session::{cstring, Session};
 use super::vector::{to_petsc_int, Vector};
 use petsc_sys as ffi;
-use rayon::prelude::*;
 use std::ops::Range;
 use std::path::Path;
 
@@ -20,6 +19,29 @@ pub struct Matrix<'s> {
     global: usize,
     nnz_entries: usize,
     session: &'s Session,
+}
+
+/// Rows with room, for [`Matrix::from_rows_recycled`]: row `r`'s entries
+/// (global columns strictly increasing, and their values) fill the first
+/// `len[r]` of its slots `start[r]..start[r + 1]` in `cols` and `vals`; the
+/// slots after them are unused.
+pub struct RowsWithRoom {
+    pub start: Vec<i32>,
+    pub len: Vec<i32>,
+    pub cols: Vec<i32>,
+    pub vals: Vec<f64>,
+}
+
+/// Why local row `r`, with these global columns, cannot be a matrix's row:
+/// a column outside `0..n_global`, or columns not strictly increasing.
+fn bad_row(row: &[i32], r: usize, n_global: i64) -> Option<String> {
+    if let Some(&c) = row.iter().find(|&&c| c < 0 || c as i64 >= n_global) {
+        return Some(format!("local row {r}: column {c} outside 0..{n_global}"));
+    }
+    if row.windows(2).any(|w| w[0] >= w[1]) {
+        return Some(format!("local row {r}: columns not strictly increasing"));
+    }
+    None
 }
 
 impl<'s> Matrix<'s> {
@@ -152,7 +174,7 @@ impl<'s> Matrix<'s> {
         cols: Vec<i32>,
         vals: Vec<f64>,
     ) -> Result<Matrix<'s>> {
-        Matrix::csr_in_place(session, row_ptr, cols, vals, None)
+        Matrix::csr_in_place(session, row_ptr, None, cols, vals, None)
     }
 
     /// As [`Matrix::from_csr_values`], and when PETSc destroys the Mat its
@@ -170,61 +192,92 @@ impl<'s> Matrix<'s> {
         vals: Vec<f64>,
         bin: &ArrayBin,
     ) -> Result<Matrix<'s>> {
-        Matrix::csr_in_place(session, row_ptr, cols, vals, Some(bin.clone()))
+        Matrix::csr_in_place(session, row_ptr, None, cols, vals, Some(bin.clone()))
+    }
+
+    /// As [`Matrix::from_csr_values_recycled`], from rows with room: row `r`
+    /// holds its entries in the first `rows.len[r]` of its slots
+    /// `rows.start[r]..rows.start[r + 1]`. The rows are closed up in place
+    /// (each moves left, never past its own start; a row with every slot used
+    /// stays where it is), checked and, on several ranks, split into the two
+    /// blocks, all in one pass over the entries.
+    pub fn from_rows_recycled(session: &'s Session, rows: RowsWithRoom, bin: &ArrayBin) -> Result<Matrix<'s>> {
+        let RowsWithRoom { start, len, cols, vals } = rows;
+        Matrix::csr_in_place(session, start, Some(len), cols, vals, Some(bin.clone()))
     }
 
     fn csr_in_place(
         session: &'s Session,
         row_ptr: Vec<i32>,
+        len: Option<Vec<i32>>,
         cols: Vec<i32>,
         vals: Vec<f64>,
         bin: Option<ArrayBin>,
     ) -> Result<Matrix<'s>> {
+        let invalid = |message: String| Error::invalid("Matrix::from_csr_values", message);
         let local = row_ptr
             .len()
             .checked_sub(1)
-            .ok_or_else(|| Error::invalid("Matrix::from_csr_values", "empty row_ptr"))?;
+            .ok_or_else(|| invalid("empty row_ptr".into()))?;
         if row_ptr[0] != 0 || row_ptr[local] as usize != cols.len() || cols.len() != vals.len() {
-            return Err(Error::invalid(
-                "Matrix::from_csr_values",
-                format!(
-                    "row_ptr must run from 0 to cols.len() = {} (got {}..{}), with one value per column ({} values)",
-                    cols.len(),
-                    row_ptr[0],
-                    row_ptr[local],
-                    vals.len()
-                ),
-            ));
+            return Err(invalid(format!(
+                "row_ptr must run from 0 to cols.len() = {} (got {}..{}), with one value per column ({} values)",
+                cols.len(),
+                row_ptr[0],
+                row_ptr[local],
+                vals.len()
+            )));
+        }
+        if let Some(l) = len.as_ref().filter(|l| l.len() != local) {
+            return Err(invalid(format!("{} row lengths for {local} rows", l.len())));
         }
         let n = to_petsc_int("MatSetSizes", local)?;
         // The global size: PETSc knows it only after preallocation.
         let mut g = [local as f64];
         session.allreduce_sum(&mut g)?;
         let n_global = g[0] as i64;
-        // Every row checked, on every core; the first bad row is reported.
-        let bad_row = |r: usize| -> Option<String> {
-            let (a, b) = (row_ptr[r], row_ptr[r + 1]);
-            if a < 0 || a > b || b as usize > cols.len() {
-                return Some(format!(
-                    "row_ptr decreases at local row {r} or passes cols.len() = {}",
-                    cols.len()
+        // Row r's entries, the first `len[r]` of its slots (all of them
+        // without lengths); checked before any entry moves into its slots.
+        let slots = cols.len();
+        let entries = |r: usize| -> std::result::Result<std::ops::Range<usize>, String> {
+            let (a, e) = (row_ptr[r], row_ptr[r + 1]);
+            let l = len.as_ref().map_or(e - a, |l| l[r]);
+            if a < 0 || a > e || e as usize > slots || l < 0 || l > e - a {
+                return Err(format!(
+                    "row_ptr decreases at local row {r} or passes cols.len() = {slots}, or the row's length {l} does not fit its slots"
                 ));
             }
-            let row = &cols[a as usize..b as usize];
-            if let Some(&c) = row.iter().find(|&&c| c < 0 || c as i64 >= n_global) {
-                return Some(format!("local row {r}: column {c} outside 0..{n_global}"));
-            }
-            if row.windows(2).any(|w| w[0] >= w[1]) {
-                return Some(format!("local row {r}: columns not strictly increasing"));
-            }
-            None
+            Ok(a as usize..(a + l) as usize)
         };
-        if let Some(message) = (0..local).into_par_iter().with_min_len(1024).find_map_first(bad_row) {
-            return Err(Error::invalid("Matrix::from_csr_values", message));
-        }
+        let (mut cols, mut vals) = (cols, vals);
         let mut raw: ffi::Mat = std::ptr::null_mut();
         let arrays: Held = if session.size() == 1 {
-            let mut a = Box::new(CsrArrays { row_ptr, cols, vals });
+            // Closed up in place; the first bad row is reported.
+            let mut ptr = Vec::with_capacity(local + 1);
+            ptr.push(0);
+            let mut w = 0;
+            for r in 0..local {
+                let at = entries(r).map_err(invalid)?;
+                if let Some(message) = bad_row(&cols[at.clone()], r, n_global) {
+                    return Err(invalid(message));
+                }
+                let l = at.len();
+                if at.start != w {
+                    cols.copy_within(at.clone(), w);
+                    vals.copy_within(at, w);
+                }
+                w += l;
+                ptr.push(w as i32);
+            }
+            // Capacity kept: the arrays may come back through the bin.
+            cols.truncate(w);
+            vals.truncate(w);
+            drop(row_ptr);
+            let mut a = Box::new(CsrArrays {
+                row_ptr: ptr,
+                cols,
+                vals,
+            });
             // SAFETY: the arrays are checked above and live in the Box, which
             // the container below owns and frees only when PETSc destroys the Mat.
             check("MatCreateSeqAIJWithArrays", unsafe {
@@ -252,14 +305,18 @@ impl<'s> Matrix<'s> {
             // The diagonal block closed up in place in the given arrays (an
             // entry moves left, never past one not yet read), with local
             // column numbers; the off-diagonal entries (the halo's columns,
-            // a few per cent) into arrays of their own.
-            let (mut cols, mut vals) = (cols, vals);
+            // a few per cent) into arrays of their own. Each row is checked
+            // in the same pass; the first bad row is reported.
             let mut d_ptr = Vec::with_capacity(local + 1);
             d_ptr.push(0);
             let mut o = CsrArrays::with_rows(local, 0);
             let mut w = 0;
             for r in 0..local {
-                for k in row_ptr[r] as usize..row_ptr[r + 1] as usize {
+                let at = entries(r).map_err(invalid)?;
+                if let Some(message) = bad_row(&cols[at.clone()], r, n_global) {
+                    return Err(invalid(message));
+                }
+                for k in at {
                     let (c, v) = (cols[k], vals[k]);
                     if own.contains(&c) {
                         (cols[w], vals[w]) = (c - first, v);
@@ -272,6 +329,7 @@ impl<'s> Matrix<'s> {
                 d_ptr.push(w as i32);
                 o.row_ptr.push(o.cols.len() as i32);
             }
+            drop(row_ptr);
             cols.truncate(w);
             vals.truncate(w);
             let d = CsrArrays {

@@ -16,7 +16,7 @@ mod viewer;
 
 pub use error::{Error, Result};
 pub use ksp::{ConvergedReason, Ksp, KspConfig, SolveStats, PRESSURE_MAX_IT, PRESSURE_RTOL};
-pub use matrix::{ArrayBin, Matrix};
+pub use matrix::{ArrayBin, Matrix, RowsWithRoom};
 pub use nullspace::NullSpace;
 pub use session::Session;
 pub use sf::StarForest;

@@ -15,7 +15,9 @@ use super::mirror::MirrorEntry;
 use crate::operators::{Factors, PairCoefficients};
 use crate::pair_list::{as_atomic_f64, as_atomic_i32, PairView, Radial, MIN_PARTICLES_PER_TASK};
 use crate::parallel::Halo;
-use crate::petsc::{ArrayBin, Ksp, KspConfig, Matrix, NullSpace, Session, SolveStats, StarForest, Vector};
+use crate::petsc::{
+    ArrayBin, Ksp, KspConfig, Matrix, NullSpace, RowsWithRoom, Session, SolveStats, StarForest, Vector,
+};
 use crate::workspace::Workspace;
 use anyhow::{Context, Result};
 use rayon::prelude::*;
@@ -480,30 +482,12 @@ impl<'s> PressureSolver<'s> {
         } else {
             self.next_order = order;
         }
-        // The rows closed up in place (each moves left, never past its own
-        // start) and handed to the matrix: no second copy of the entries.
-        let mut compact_ptr = Vec::with_capacity(local + 1);
-        compact_ptr.push(0);
-        let mut w = 0;
-        for k in 0..local {
-            let (a, l) = (row_ptr[k] as usize, lengths[k] as usize);
-            // Rows with every slot used stay where they are (all of them in a
-            // periodic box, with no images and no repeats): no copy at all.
-            if a != w {
-                self.entry_cols.copy_within(a..a + l, w);
-                self.entry_vals.copy_within(a..a + l, w);
-            }
-            w += l;
-            compact_ptr.push(w as i32);
-        }
-        let (mut cols, mut vals) = (
+        // The rows as they are, each the first `lengths[k]` of its slots: the
+        // matrix closes them up as it takes them (no second copy).
+        let (cols, mut vals) = (
             std::mem::take(&mut self.entry_cols),
             std::mem::take(&mut self.entry_vals),
         );
-        // Capacity kept: the arrays come back through the bin for the slots of
-        // a later step (more than the merged entries).
-        cols.truncate(w);
-        vals.truncate(w);
         if size > 1 {
             // Every rank's rows: one known value anywhere makes the matrix regular.
             let mut any = [f64::from(u8::from(dirichlet_neighbour))];
@@ -513,13 +497,17 @@ impl<'s> PressureSolver<'s> {
         let floating = if dirichlet_neighbour && diag == 0.0 {
             // Groups of unknowns no known value reaches, on any rank: pinned.
             let pinned: Vec<f64> = self.particle_of.iter().map(|&i| known[i as usize]).collect();
-            let reached = if size == 1 {
-                reached_rows((&compact_ptr, &cols), &self.touches_known)
-            } else {
-                reached_across(self.session, first, (&compact_ptr, &cols), &self.touches_known)?
+            let rows = Rows {
+                start: &row_ptr,
+                len: Some(&lengths),
+                cols: &cols,
             };
-            let csr = (&compact_ptr[..], &cols[..], &mut vals[..]);
-            let here = b.write(|rhs| pin_unreached(csr, first, &reached, &pinned, rhs))?;
+            let reached = if size == 1 {
+                reached_rows(rows, &self.touches_known)
+            } else {
+                reached_across(self.session, first, rows, &self.touches_known)?
+            };
+            let here = b.write(|rhs| pin_unreached((rows, &mut vals), first, &reached, &pinned, rhs))?;
             let mut all = [here as f64];
             if size > 1 {
                 self.session.allreduce_sum(&mut all)?;
@@ -533,10 +521,16 @@ impl<'s> PressureSolver<'s> {
         // AMG setup and the solve (80 bytes a particle in 2D; mapped again
         // after).
         work.release();
-        let mut a = Matrix::from_csr_values_recycled(self.session, compact_ptr, cols, vals, &self.bin)?;
+        // The slots' capacity is kept: the arrays come back through the bin
+        // for the slots of a later step (more than the merged entries).
+        let rows = RowsWithRoom {
+            start: row_ptr,
+            len: lengths,
+            cols,
+            vals,
+        };
+        let mut a = Matrix::from_rows_recycled(self.session, rows, &self.bin)?;
         a.set_symmetric(self.symmetric)?;
-        // In PETSc's matrix now: freed before the AMG setup, the step's peak.
-        drop((lengths, row_ptr));
         let ns = if singular {
             let ns = NullSpace::constant(self.session)?;
             a.set_null_space(&ns, true)?;
@@ -703,6 +697,31 @@ impl<'s> PressureSolver<'s> {
     }
 }
 
+/// A pattern's rows: row `k`'s columns are `cols[start[k]..start[k] + len[k]]`,
+/// or up to `start[k + 1]` without lengths (a CSR).
+#[derive(Clone, Copy)]
+struct Rows<'a> {
+    start: &'a [i32],
+    len: Option<&'a [i32]>,
+    cols: &'a [i32],
+}
+
+impl Rows<'_> {
+    fn count(&self) -> usize {
+        self.start.len() - 1
+    }
+
+    /// Where row `k`'s entries are.
+    fn at(&self, k: usize) -> std::ops::Range<usize> {
+        let a = self.start[k] as usize;
+        a..self.len.map_or(self.start[k + 1] as usize, |l| a + l[k] as usize)
+    }
+
+    fn row(&self, k: usize) -> &[i32] {
+        &self.cols[self.at(k)]
+    }
+}
+
 /// Rows of a connected group of unknowns that no known value reaches (a
 /// drop the free-surface criterion left without a surface particle) make
 /// the matrix singular: each such group is pinned to its rows' `pinned`
@@ -715,33 +734,32 @@ fn pin_floating_groups(
     pinned: &[f64],
     rhs: &mut [f64],
 ) -> usize {
-    let reached = reached_rows((ptr, cols), touches);
-    pin_unreached((ptr, cols, vals), 0, &reached, pinned, rhs)
+    let rows = Rows {
+        start: ptr,
+        len: None,
+        cols,
+    };
+    let reached = reached_rows(rows, touches);
+    pin_unreached((rows, vals), 0, &reached, pinned, rhs)
 }
 
-/// The rows (CSR `ptr`, `cols`, one rank's every row) that a known value
+/// The rows (one rank's every row) that a known value
 /// reaches through the pattern: from the rows that touch one (`touches`),
 /// each reached row's columns, and theirs.
-fn reached_rows((ptr, cols): (&[i32], &[i32]), touches: &[bool]) -> Vec<bool> {
+fn reached_rows(rows: Rows<'_>, touches: &[bool]) -> Vec<bool> {
     let mut reached = touches.to_vec();
     let mut stack: Vec<usize> = (0..reached.len()).filter(|&k| reached[k]).collect();
-    search_on((ptr, cols), 0, &mut reached, &mut stack, |_| {});
+    search_on(rows, 0, &mut reached, &mut stack, |_| {});
     reached
 }
 
 /// Searches on from the rows on `stack` (marked in `reached`): each row's
 /// columns among this rank's rows (numbered from `first`) are reached in
 /// turn, and `other(c)` is told each column `c` of another rank's row.
-fn search_on(
-    (ptr, cols): (&[i32], &[i32]),
-    first: usize,
-    reached: &mut [bool],
-    stack: &mut Vec<usize>,
-    mut other: impl FnMut(i32),
-) {
+fn search_on(rows: Rows<'_>, first: usize, reached: &mut [bool], stack: &mut Vec<usize>, mut other: impl FnMut(i32)) {
     let own = first as i32..(first + reached.len()) as i32;
     while let Some(k) = stack.pop() {
-        for &c in &cols[ptr[k] as usize..ptr[k + 1] as usize] {
+        for &c in rows.row(k) {
             if own.contains(&c) {
                 let l = (c - first as i32) as usize;
                 if !reached[l] {
@@ -755,50 +773,84 @@ fn search_on(
     }
 }
 
-/// [`reached_rows`] on several ranks: this rank's rows (`ptr`, global
-/// `cols`, the first numbered `first`; rows numbered rank after rank) that
-/// a known value on any rank reaches. Each rank searches its own rows; the
-/// other ranks' rows it reaches go to their owners through a star forest
-/// (`MPI_MAX` of a flag), which search on from them, until no rank reaches
-/// a new row. A group of unknowns crosses the cuts a few times at most, so
-/// this takes a few rounds; none when each rank's own search reaches all
-/// its rows.
-fn reached_across(
-    session: &Session,
-    first: usize,
-    (ptr, cols): (&[i32], &[i32]),
-    touches: &[bool],
-) -> Result<Vec<bool>> {
-    let m = ptr.len() - 1;
+/// [`reached_rows`] on several ranks: this rank's rows (global columns,
+/// the first numbered `first`; rows numbered rank after rank) that
+/// a known value on any rank reaches.
+///
+/// Each rank searches its own rows. A rank whose search leaves some rows
+/// searches on at once, as if the other ranks' rows next to its own were
+/// reached; that holds when every rank owning such a row reached all its
+/// own (the pattern is symmetric: a pair gives both rows their entry, and a
+/// mirror image's entry comes with its pair's, the image lying farther
+/// than the particle). Then one reduction settles it, with no rank waiting
+/// for another's search. Otherwise the other ranks' rows each rank reaches
+/// go to their owners through a star forest (`MPI_MAX` of a flag), which
+/// search on from them, until no rank reaches a new row: a group of
+/// unknowns crosses the cuts a few times at most, so a few rounds.
+fn reached_across(session: &Session, first: usize, rows: Rows<'_>, touches: &[bool]) -> Result<Vec<bool>> {
+    let m = rows.count();
+    let (rank, size) = (session.rank(), session.size());
     let own = first as i32..(first + m) as i32;
-    // Most often a known value on its own rank reaches every row (each
-    // rank's part of the water has its own free surface): then one search
-    // of the rank's own rows and one reduction settle it. The other ranks'
-    // rows it reaches wait in `pending` for the rounds.
     let mut reached = touches.to_vec();
     let mut stack: Vec<usize> = (0..m).filter(|&k| reached[k]).collect();
+    // The other ranks' rows this search reaches wait in `pending` for the rounds.
     let mut pending = Vec::new();
-    search_on((ptr, cols), first, &mut reached, &mut stack, |c| pending.push(c));
-    let mut left = [f64::from(u8::from(reached.iter().any(|&r| !r)))];
-    session.allreduce_max(&mut left)?;
-    if left[0] == 0.0 {
+    search_on(rows, first, &mut reached, &mut stack, |c| pending.push(c));
+    let whole = reached.iter().all(|&r| r);
+    // A row next to another rank's: its columns are sorted, so its first or
+    // its last is another rank's.
+    let next_to_other = |k: usize| {
+        let row = rows.row(k);
+        row.first()
+            .zip(row.last())
+            .is_some_and(|(a, e)| !(own.contains(a) && own.contains(e)))
+    };
+    let assumed = (!whole).then(|| {
+        let mut assumed = reached.clone();
+        let mut stack: Vec<usize> = (0..m).filter(|&k| !assumed[k] && next_to_other(k)).collect();
+        for &k in &stack {
+            assumed[k] = true;
+        }
+        search_on(rows, first, &mut assumed, &mut stack, |_| {});
+        assumed
+    });
+    // One reduction: each rank's row count, and whether its own search
+    // reached all its rows.
+    let mut counts = vec![0.0; 2 * size];
+    counts[rank] = m as f64;
+    counts[size + rank] = f64::from(u8::from(whole));
+    session.allreduce_sum(&mut counts)?;
+    let (counts, whole_on) = counts.split_at(size);
+    if whole_on.iter().all(|&w| w > 0.0) {
         return Ok(reached);
     }
-    let mut counts = vec![0.0; session.size()];
-    counts[session.rank()] = m as f64;
-    session.allreduce_sum(&mut counts)?;
     let mut start = vec![0usize];
-    for c in &counts {
+    for c in counts {
         start.push(start.last().copied().unwrap_or(0) + *c as usize);
     }
+    let owner = |g: i32| start.partition_point(|&s| s <= g as usize) - 1;
+    let settled = whole
+        || assumed.as_ref().is_some_and(|a| a.iter().all(|&r| r))
+            && (0..m).filter(|&k| next_to_other(k)).all(|k| {
+                rows.row(k)
+                    .iter()
+                    .all(|&c| own.contains(&c) || whole_on[owner(c)] > 0.0)
+            });
+    let mut unsettled = [f64::from(u8::from(!settled))];
+    session.allreduce_max(&mut unsettled)?;
+    if unsettled[0] == 0.0 {
+        return Ok(assumed.unwrap_or(reached));
+    }
     // Other ranks' rows among the columns, and where each lives.
-    let mut ghosts: Vec<i32> = cols.iter().copied().filter(|c| !own.contains(c)).collect();
+    let mut ghosts: Vec<i32> = (0..m)
+        .flat_map(|k| rows.row(k).iter().copied().filter(|c| !own.contains(c)))
+        .collect();
     ghosts.sort_unstable();
     ghosts.dedup();
     let remote: Vec<(usize, usize)> = ghosts
         .iter()
         .map(|&g| {
-            let r = start.partition_point(|&s| s <= g as usize) - 1;
+            let r = owner(g);
             (r, g as usize - start[r])
         })
         .collect();
@@ -815,9 +867,7 @@ fn reached_across(
     }
     let mut incoming = vec![0.0; m];
     loop {
-        search_on((ptr, cols), first, &mut reached, &mut stack, |c| {
-            mark(&mut ghost_reached, c)
-        });
+        search_on(rows, first, &mut reached, &mut stack, |c| mark(&mut ghost_reached, c));
         incoming.fill(0.0);
         sf.reduce_max(&ghost_reached, &mut incoming)?;
         stack.extend((0..m).filter(|&k| incoming[k] > 0.0 && !reached[k]));
@@ -836,17 +886,16 @@ fn reached_across(
 /// `first`): the identity, the right-hand side their `pinned` values.
 /// Returns how many.
 fn pin_unreached(
-    (ptr, cols, vals): (&[i32], &[i32], &mut [f64]),
+    (rows, vals): (Rows<'_>, &mut [f64]),
     first: usize,
     reached: &[bool],
     pinned: &[f64],
     rhs: &mut [f64],
 ) -> usize {
-    let m = ptr.len() - 1;
     let mut count = 0;
-    for k in (0..m).filter(|&k| !reached[k]) {
-        for e in ptr[k] as usize..ptr[k + 1] as usize {
-            vals[e] = if cols[e] as usize == first + k { 1.0 } else { 0.0 };
+    for k in (0..rows.count()).filter(|&k| !reached[k]) {
+        for e in rows.at(k) {
+            vals[e] = if rows.cols[e] as usize == first + k { 1.0 } else { 0.0 };
         }
         rhs[k] = pinned[k];
         count += 1;
