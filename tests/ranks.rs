@@ -312,13 +312,64 @@ fn a_piece_that_cannot_be_written_stops_every_rank_with_the_reason() {
         .arg(&dir));
     assert!(!ok, "the run went on without rank 1's piece");
     assert!(
-        e.contains("frame 1: rank 1 could not write its piece: cannot rename") && e.contains("Is a directory"),
+        e.contains("frame 1 (step ")
+            && e.contains("rank 1 could not write its piece: cannot rename")
+            && e.contains("Is a directory"),
         "{e}"
     );
     assert!(!e.contains("MPI_ABORT"), "a rank was aborted: {e}");
     let pvd = Pvd::read(&dir.join("frames.pvd")).unwrap();
     assert_eq!(pvd.entries().len(), 1, "{:?}", pvd.entries());
     assert!(!dir.join("frame_000001.pvtu").exists());
+}
+
+/// A frame rank 0 cannot write (gathered, the default) or a checkpoint
+/// stops every rank after that step, with the frame or the step, the time
+/// and the reason, without `MPI_Abort`; the index keeps the frames before
+/// it. One rank says the same.
+#[test]
+fn output_rank_0_cannot_write_stops_every_rank_with_the_reason() {
+    let cases = [
+        ("frame_000001.vtu", &[][..], "frame 1 (step ", Some(1)),
+        (
+            "checkpoint_000010.ckpt",
+            &["--checkpoint-every", "10"][..],
+            "the output of step 10 (",
+            None,
+        ),
+    ];
+    for (blocked, extra, when, frames) in cases {
+        for ranks in [1, 2] {
+            let dir = scratch(&format!("ranks_output_blocked_{ranks}"));
+            std::fs::create_dir_all(dir.join(blocked)).unwrap();
+            let (ok, _, e) = run(mpirun(ranks)
+                .arg("run")
+                .arg(scene("dam_break"))
+                .args(["--spacing", "0.0073", "--max-steps", "30", "--force", "--quiet"])
+                .args(extra)
+                .arg("--out")
+                .arg(&dir));
+            assert!(!ok, "{ranks} ranks: the run went on without {blocked}");
+            assert!(
+                e.contains(when) && e.contains("could not be written") && e.contains("Is a directory"),
+                "{ranks} ranks, {blocked}: {e}"
+            );
+            if ranks > 1 {
+                let others = format!("rank 1: stopped with the other ranks (rank 0 could not write {when}");
+                assert!(e.contains(&others), "{blocked}: {e}");
+            }
+            assert!(
+                !e.contains("MPI_ABORT"),
+                "{ranks} ranks, {blocked}: a rank was aborted: {e}"
+            );
+            let pvd = Pvd::read(&dir.join("frames.pvd")).unwrap();
+            let kept = pvd.entries().len();
+            assert!(
+                kept > 0 && frames.is_none_or(|f| kept == f),
+                "{ranks} ranks, {blocked}: {kept} frames"
+            );
+        }
+    }
 }
 
 /// The same dam break cut again whenever the ranks' counts differ

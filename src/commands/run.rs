@@ -620,6 +620,9 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         if measures && sampled {
             metrics.sample(t, on);
         }
+        // What rank 0 alone writes this step (the series' row, snapshots, a
+        // checkpoint): its first failure stops every rank below.
+        let mut written: Result<()> = Ok(());
         if let Some(ts) = series.as_mut().filter(|_| sampled) {
             let mut row: Vec<Value> = vec![
                 step.into(),
@@ -644,7 +647,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
                     .into(),
             ];
             row.extend(metrics.row(t, on).into_iter().map(Value::from));
-            ts.row(&row)?;
+            written = written.and(ts.row(&row));
         }
         if frame_due {
             frame_writer.write(&mut frames, (&state, &whole), t, step)?;
@@ -653,20 +656,17 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         while snapshots.first().is_some_and(|s| t >= s.1 * (1.0 - 1e-9)) {
             let (label, _) = snapshots.remove(0);
             if let Some(f) = &folder {
-                snapshot(
-                    &f.root().join(format!("snapshot_{label}.png")),
-                    here,
-                    &view,
-                    (&label, t),
-                )?;
+                let png = f.root().join(format!("snapshot_{label}.png"));
+                written = written.and_then(|()| snapshot(&png, here, &view, (&label, t)));
             }
         }
         if checkpoint_due {
-            checkpoint(here, step, t, next_frame, counts)?;
+            written = written.and_then(|()| checkpoint(here, step, t, next_frame, counts).map(drop));
             // Both this run and one restarted here start the next step from a
             // fresh AMG hierarchy, so they take the same iterates.
             solver.ppe.force_rebuild();
         }
+        frame_writer.together(written, &format!("the output of step {step} (t = {t:.6e} s)"), 0)?;
         progress.update(step as u64, t, dt);
         if stop[0] > 0.0 {
             progress.finish(step as u64, t);
@@ -1052,16 +1052,21 @@ impl FrameWriter<'_> {
         step: usize,
     ) -> Result<()> {
         let session = self.session;
-        if !self.pieces {
-            if let Some(fr) = frames.as_mut() {
-                fr.write(if session.size() > 1 { whole } else { state }, t, step as u64)?;
-            }
-            return Ok(());
-        }
         // The frame's number is rank 0's count.
         let mut k = [frames.as_ref().map_or(0.0, |f| f.len() as f64)];
-        session.allreduce_max(&mut k)?;
+        if session.size() > 1 {
+            session.allreduce_max(&mut k)?;
+        }
         let k = k[0] as usize;
+        let when = format!("frame {k} (step {step}, t = {t:.6e} s)");
+        if !self.pieces {
+            // Rank 0 writes the gathered frame and tells every rank how it went.
+            let written = match frames.as_mut() {
+                Some(fr) => fr.write(if session.size() > 1 { whole } else { state }, t, step as u64),
+                None => Ok(PathBuf::new()),
+            };
+            return self.together(written.map(drop), &when, 0);
+        }
         let rank = session.rank();
         let written = crate::output::write_piece(&self.root, k, rank, state, t, step as u64);
         // The highest rank that could not write its piece, plus one.
@@ -1071,18 +1076,43 @@ impl FrameWriter<'_> {
             // Every rank stops here; each says what it knows (main).
             let r = failed[0] as usize - 1;
             let message = match written {
-                Err(e) => format!("frame {k}: rank {rank} could not write its piece: {e:#}"),
-                Ok(_) if rank == 0 => format!("frame {k}: rank {r} could not write its piece (rank {r} says why)"),
+                Err(e) => format!("{when}: rank {rank} could not write its piece: {e:#}"),
+                Ok(_) if rank == 0 => format!("{when}: rank {r} could not write its piece (rank {r} says why)"),
                 Ok(_) => format!(
                     "rank {rank}: stopped with the other ranks (rank {r} could not write its piece of frame {k})"
                 ),
             };
             return Err(anyhow::Error::new(parallel::Collective { message }));
         }
-        if let Some(fr) = frames.as_mut() {
-            fr.write_parallel(session.size(), t, step as u64)?;
+        // Then rank 0 the frame's `.pvtu` and the index.
+        let indexed = match frames.as_mut() {
+            Some(fr) => fr.write_parallel(session.size(), t, step as u64),
+            None => Ok(PathBuf::new()),
+        };
+        self.together(indexed.map(drop), &when, 0)
+    }
+
+    /// What `writer` (a rank) could not write stops every rank after `when`
+    /// (one reduction), with the reason where it is known; one rank's run
+    /// stops with the reason and `when`.
+    fn together(&self, written: Result<()>, when: &str, writer: usize) -> Result<()> {
+        let session = self.session;
+        if session.size() == 1 {
+            return written.with_context(|| format!("{when} could not be written"));
         }
-        Ok(())
+        let mut failed = [f64::from(u8::from(written.is_err()))];
+        session.allreduce_max(&mut failed)?;
+        if failed[0] == 0.0 {
+            return Ok(());
+        }
+        let message = match written {
+            Err(e) => format!("{when} could not be written (rank {}): {e:#}", session.rank()),
+            Ok(()) => format!(
+                "rank {}: stopped with the other ranks (rank {writer} could not write {when})",
+                session.rank()
+            ),
+        };
+        Err(anyhow::Error::new(parallel::Collective { message }))
     }
 }
 
