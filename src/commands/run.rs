@@ -666,7 +666,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
             // fresh AMG hierarchy, so they take the same iterates.
             solver.ppe.force_rebuild();
         }
-        frame_writer.together(written, &format!("the output of step {step} (t = {t:.6e} s)"), 0)?;
+        written_together(session, written, &format!("the output of step {step} (t = {t:.6e} s)"))?;
         progress.update(step as u64, t, dt);
         if stop[0] > 0.0 {
             progress.finish(step as u64, t);
@@ -1065,7 +1065,7 @@ impl FrameWriter<'_> {
                 Some(fr) => fr.write(if session.size() > 1 { whole } else { state }, t, step as u64),
                 None => Ok(PathBuf::new()),
             };
-            return self.together(written.map(drop), &when, 0);
+            return written_together(session, written.map(drop), &when);
         }
         let rank = session.rank();
         let written = crate::output::write_piece(&self.root, k, rank, state, t, step as u64);
@@ -1089,31 +1089,30 @@ impl FrameWriter<'_> {
             Some(fr) => fr.write_parallel(session.size(), t, step as u64),
             None => Ok(PathBuf::new()),
         };
-        self.together(indexed.map(drop), &when, 0)
+        written_together(session, indexed.map(drop), &when)
     }
+}
 
-    /// What `writer` (a rank) could not write stops every rank after `when`
-    /// (one reduction), with the reason where it is known; one rank's run
-    /// stops with the reason and `when`.
-    fn together(&self, written: Result<()>, when: &str, writer: usize) -> Result<()> {
-        let session = self.session;
-        if session.size() == 1 {
-            return written.with_context(|| format!("{when} could not be written"));
-        }
-        let mut failed = [f64::from(u8::from(written.is_err()))];
-        session.allreduce_max(&mut failed)?;
-        if failed[0] == 0.0 {
-            return Ok(());
-        }
-        let message = match written {
-            Err(e) => format!("{when} could not be written (rank {}): {e:#}", session.rank()),
-            Ok(()) => format!(
-                "rank {}: stopped with the other ranks (rank {writer} could not write {when})",
-                session.rank()
-            ),
-        };
-        Err(anyhow::Error::new(parallel::Collective { message }))
+/// What rank 0 alone could not write stops every rank after `when` (one
+/// reduction), with the reason on rank 0; one rank's run stops with the
+/// reason and `when`.
+fn written_together(session: &Session, written: Result<()>, when: &str) -> Result<()> {
+    if session.size() == 1 {
+        return written.with_context(|| format!("{when} could not be written"));
     }
+    let mut failed = [f64::from(u8::from(written.is_err()))];
+    session.allreduce_max(&mut failed)?;
+    if failed[0] == 0.0 {
+        return Ok(());
+    }
+    let message = match written {
+        Err(e) => format!("{when} could not be written (rank {}): {e:#}", session.rank()),
+        Ok(()) => format!(
+            "rank {}: stopped with the other ranks (rank 0 could not write {when})",
+            session.rank()
+        ),
+    };
+    Err(anyhow::Error::new(parallel::Collective { message }))
 }
 
 /// Most particles on one rank over the mean.

@@ -238,29 +238,31 @@ impl<'s> Matrix<'s> {
         let n_global = g[0] as i64;
         // Row r's entries, the first `len[r]` of its slots (all of them
         // without lengths); checked before any entry moves into its slots.
+        // The first bad row is reported.
         let slots = cols.len();
-        let entries = |r: usize| -> std::result::Result<std::ops::Range<usize>, String> {
+        let entries = |r: usize, cols: &[i32]| -> Result<Range<usize>> {
             let (a, e) = (row_ptr[r], row_ptr[r + 1]);
             let l = len.as_ref().map_or(e - a, |l| l[r]);
             if a < 0 || a > e || e as usize > slots || l < 0 || l > e - a {
-                return Err(format!(
+                return Err(invalid(format!(
                     "row_ptr decreases at local row {r} or passes cols.len() = {slots}, or the row's length {l} does not fit its slots"
-                ));
+                )));
             }
-            Ok(a as usize..(a + l) as usize)
+            let at = a as usize..(a + l) as usize;
+            match bad_row(&cols[at.clone()], r, n_global) {
+                Some(message) => Err(invalid(message)),
+                None => Ok(at),
+            }
         };
         let (mut cols, mut vals) = (cols, vals);
         let mut raw: ffi::Mat = std::ptr::null_mut();
         let arrays: Held = if session.size() == 1 {
-            // Closed up in place; the first bad row is reported.
+            // Closed up in place.
             let mut ptr = Vec::with_capacity(local + 1);
             ptr.push(0);
             let mut w = 0;
             for r in 0..local {
-                let at = entries(r).map_err(invalid)?;
-                if let Some(message) = bad_row(&cols[at.clone()], r, n_global) {
-                    return Err(invalid(message));
-                }
+                let at = entries(r, &cols)?;
                 let l = at.len();
                 if at.start != w {
                     cols.copy_within(at.clone(), w);
@@ -306,16 +308,13 @@ impl<'s> Matrix<'s> {
             // entry moves left, never past one not yet read), with local
             // column numbers; the off-diagonal entries (the halo's columns,
             // a few per cent) into arrays of their own. Each row is checked
-            // in the same pass; the first bad row is reported.
+            // in the same pass.
             let mut d_ptr = Vec::with_capacity(local + 1);
             d_ptr.push(0);
             let mut o = CsrArrays::with_rows(local, 0);
             let mut w = 0;
             for r in 0..local {
-                let at = entries(r).map_err(invalid)?;
-                if let Some(message) = bad_row(&cols[at.clone()], r, n_global) {
-                    return Err(invalid(message));
-                }
+                let at = entries(r, &cols)?;
                 for k in at {
                     let (c, v) = (cols[k], vals[k]);
                     if own.contains(&c) {
