@@ -66,6 +66,26 @@ impl Workspace {
         self.words = Vec::new();
     }
 
+    /// Its words, as an empty `Vec<f64>` of their capacity, for an owner
+    /// that keeps such an array idle between uses; it holds none after.
+    pub fn surrender(&mut self) -> Vec<f64> {
+        let mut words = std::mem::ManuallyDrop::new(std::mem::take(&mut self.words));
+        // SAFETY: `MaybeUninit<u64>` and `f64` have the same size and
+        // alignment, so the allocation is an `f64` array's of the same
+        // capacity; the length is 0, so no value is read.
+        unsafe { Vec::from_raw_parts(words.as_mut_ptr().cast::<f64>(), 0, words.capacity()) }
+    }
+
+    /// Takes `idle`'s memory (its capacity, not its values) as its words
+    /// instead of mapping words of its own, freeing those it held: memory
+    /// another owner keeps idle for a while, given back by
+    /// [`Workspace::surrender`].
+    pub fn adopt(&mut self, idle: Vec<f64>) {
+        let mut idle = std::mem::ManuallyDrop::new(idle);
+        // SAFETY: as in `surrender`, the other way.
+        self.words = unsafe { Vec::from_raw_parts(idle.as_mut_ptr().cast::<MaybeUninit<u64>>(), 0, idle.capacity()) };
+    }
+
     /// The bytes it holds (its high-water mark since the last release).
     pub fn bytes(&self) -> usize {
         self.words.len() * 8
@@ -174,6 +194,30 @@ mod tests {
         w.release();
         assert_eq!(w.bytes(), 0);
         assert_eq!(format!("{w:?}"), "Workspace(0 bytes)");
+    }
+
+    /// Adopted memory serves the slices in place while it is large enough
+    /// (no words of its own), and goes back whole: the same allocation, its
+    /// capacity, no values.
+    #[test]
+    fn adopted_memory_is_lent_in_place_and_given_back_whole() {
+        let mut w = Workspace::default();
+        let idle: Vec<f64> = Vec::with_capacity(100);
+        let at = idle.as_ptr() as usize;
+        w.adopt(idle);
+        {
+            let [a] = w.lend([30], [1.0f64; 3]);
+            assert_eq!(a.as_ptr() as usize, at, "the adopted words were not used in place");
+            assert!(a.iter().all(|&x| x == [1.0; 3]));
+        }
+        assert_eq!(w.bytes(), 720);
+        let back = w.surrender();
+        assert_eq!((back.as_ptr() as usize, back.len(), back.capacity()), (at, 0, 100));
+        assert_eq!(w.bytes(), 0);
+        // Grown past what it adopted, it gives back its larger words.
+        w.adopt(back);
+        let _ = w.lend([200], 0u64);
+        assert!(w.surrender().capacity() >= 200);
     }
 
     /// A size past the address space is refused before anything is lent.

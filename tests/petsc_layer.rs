@@ -182,6 +182,20 @@ fn safe_layer() {
     assert_eq!(y_room.to_local_vec().unwrap(), y_arr, "rows with room, same product");
     drop(roomy);
     assert_eq!(bin.held().map(|(c, _)| c >= slots), Some(true), "the slots' room kept");
+    // Its values array lent while idle (to the stages' scratch) and taken back.
+    let (held_cols, held_vals) = bin.held().unwrap();
+    let lent = bin.lend_values().expect("no values to lend");
+    assert!(lent.is_empty() && lent.capacity() == held_vals);
+    assert_eq!(bin.held(), Some((held_cols, 0)));
+    assert!(bin.lend_values().is_none(), "lent twice");
+    bin.return_values(lent);
+    assert_eq!(bin.held(), Some((held_cols, held_vals)));
+    bin.return_values(Vec::with_capacity(7));
+    assert_eq!(
+        bin.held(),
+        Some((held_cols, held_vals)),
+        "a second array taken over the first"
+    );
     let mut long = len.clone();
     long[3] += 1;
     let e = Matrix::from_rows_recycled(&s, rows(&start, &long, &rc), &bin)

@@ -591,6 +591,28 @@ impl ArrayBin {
         }
     }
 
+    /// The spare values array, emptied (its capacity kept), the columns
+    /// left in the bin: memory idle until the next [`ArrayBin::take`], lent
+    /// meanwhile. `None` if the bin holds no values.
+    pub fn lend_values(&self) -> Option<Vec<f64>> {
+        let mut slot = self.lock();
+        let (_, held) = slot.as_mut()?;
+        if held.capacity() == 0 {
+            return None;
+        }
+        let mut v = std::mem::take(held);
+        v.clear();
+        Some(v)
+    }
+
+    /// Takes a values array back (one [`ArrayBin::lend_values`] lent, or
+    /// any other) if the bin holds columns without values; frees it otherwise.
+    pub fn return_values(&self, vals: Vec<f64>) {
+        if let Some((_, held)) = self.lock().as_mut().filter(|(_, h)| h.capacity() == 0) {
+            *held = vals;
+        }
+    }
+
     /// The capacities (columns, values) of the arrays it holds, if any.
     pub fn held(&self) -> Option<(usize, usize)> {
         self.lock().as_ref().map(|(c, v)| (c.capacity(), v.capacity()))

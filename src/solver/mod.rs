@@ -678,6 +678,11 @@ impl<'s> Projection<'s> {
             &mut self.pi,
         )?;
         self.times.ppe_assembly += ppe.assembly_seconds;
+        // The stages until the next solve lend their scratch from the
+        // matrix's values array, idle until then (issue 10).
+        if let Some(idle) = self.ppe.lend_idle_values() {
+            self.work.adopt(idle);
+        }
         self.times.ppe_setup += ppe.stats.setup_seconds;
         self.times.ppe_solve += ppe.stats.solve_seconds;
 

@@ -116,8 +116,6 @@ pub struct PressureSolver<'s> {
     entry_cols: Vec<i32>,
     entry_vals: Vec<f64>,
     bin: ArrayBin,
-    /// The rows' `order` being recorded (swapped with `order` after).
-    next_order: Vec<u8>,
     /// Per owned row: it has a known neighbour.
     touches_known: Vec<bool>,
     /// The last matrix's rows as sorted (issue 10): for each slot of a row,
@@ -158,7 +156,6 @@ impl<'s> PressureSolver<'s> {
             entry_cols: Vec::new(),
             entry_vals: Vec::new(),
             bin: ArrayBin::default(),
-            next_order: Vec::new(),
             touches_known: Vec::new(),
             order: Vec::new(),
             order_ptr: Vec::new(),
@@ -197,6 +194,10 @@ impl<'s> PressureSolver<'s> {
         // loops spill into its own sums): freed for the assembly and the
         // solve, the step's peak (24 bytes a particle in 2D; mapped again after).
         pairs.release_scratch();
+        // The stages' scratch lived in the last matrix's values array since
+        // the last solve (`lend_idle_values`): back to the bin for this
+        // matrix's slots; the row sums below get words of their own.
+        self.bin.return_values(work.surrender());
         let n = unknown.len();
         let (rank, size) = (self.session.rank(), self.session.size());
         self.row_of.clear();
@@ -412,15 +413,17 @@ impl<'s> PressureSolver<'s> {
                 })
             })??;
         }
+        // The row sums are dead, and the stages' scratch idle until the
+        // correction: freed before the merge, the AMG setup and the solve.
+        work.release();
         // Row lengths after merging repeats, then the compact arrays. A row
         // whose slots hold what the last matrix's row of the same number held
         // (a step's neighbours are mostly the last step's, in the same order)
         // is merged by that row's recorded order; any other row is sorted.
         let mut lengths = vec![0i32; local];
         let reuse = self.reuse_row_order;
-        let mut order = std::mem::take(&mut self.next_order);
-        order.clear();
-        order.resize(if reuse { acc as usize } else { 0 }, NO_ENTRY);
+        // Mapped for this merge: between solves only the last record is kept.
+        let mut order = vec![NO_ENTRY; if reuse { acc as usize } else { 0 }];
         let (last_order, last_ptr) = (&self.order[..], &self.order_ptr[..]);
         let recorded = |k: usize, slots: usize| -> Option<&[u8]> {
             let (a, e) = (*last_ptr.get(k)? as usize, *last_ptr.get(k + 1)? as usize);
@@ -477,10 +480,8 @@ impl<'s> PressureSolver<'s> {
                 .sum::<usize>()
         };
         if reuse {
-            self.next_order = std::mem::replace(&mut self.order, order);
+            self.order = order;
             self.order_ptr.clone_from(&row_ptr);
-        } else {
-            self.next_order = order;
         }
         // The rows as they are, each the first `lengths[k]` of its slots: the
         // matrix closes them up as it takes them (no second copy).
@@ -517,10 +518,6 @@ impl<'s> PressureSolver<'s> {
             0
         };
         let singular = !dirichlet_neighbour && diag == 0.0;
-        // The stages' scratch is idle until the correction: freed before the
-        // AMG setup and the solve (80 bytes a particle in 2D; mapped again
-        // after).
-        work.release();
         // The slots' capacity is kept: the arrays come back through the bin
         // for the slots of a later step (more than the merged entries).
         let rows = RowsWithRoom {
@@ -627,13 +624,19 @@ impl<'s> PressureSolver<'s> {
         })
     }
 
+    /// The last matrix's values array, idle from this solve to the next
+    /// assembly (which takes it back from the `Workspace` it is lent to):
+    /// the stages between use its memory instead of mapping their own.
+    pub fn lend_idle_values(&self) -> Option<Vec<f64>> {
+        self.bin.lend_values()
+    }
+
     /// Frees what a solve keeps for the next: the last matrix's arrays and
     /// the rows' recorded merge order (420 bytes a row in 2D). A later solve
     /// allocates again and sorts every row, with the same result.
     pub fn release_buffers(&mut self) {
         self.bin = ArrayBin::default();
         self.order = Vec::new();
-        self.next_order = Vec::new();
         self.order_ptr = Vec::new();
     }
 
