@@ -4,6 +4,12 @@
 
 use mpsph::petsc::{ArrayBin, Ksp, KspConfig, Matrix, NullSpace, RowsWithRoom, Session};
 
+/// A CSR (`start`, `cols`, `vals`) as rows with room, each row filling its slots.
+fn full_rows(start: Vec<i32>, cols: Vec<i32>, vals: Vec<f64>) -> RowsWithRoom {
+    let len = start.windows(2).map(|w| w[1] - w[0]).collect();
+    RowsWithRoom { start, len, cols, vals }
+}
+
 /// 1D Laplacian −u'' (Dirichlet) on `n` points, as triplets.
 fn laplacian_1d(n: usize) -> (Vec<i32>, Vec<i32>, Vec<f64>) {
     let (mut r, mut c, mut v) = (Vec::new(), Vec::new(), Vec::new());
@@ -137,7 +143,7 @@ fn safe_layer() {
     );
     c2.extend_from_slice(&cols);
     v2.extend_from_slice(&vals);
-    let recycled = Matrix::from_csr_values_recycled(&s, ptr.clone(), c2, v2, &bin).unwrap();
+    let recycled = Matrix::from_rows_recycled(&s, full_rows(ptr.clone(), c2, v2), &bin).unwrap();
     let mut y_rec = recycled.create_vector().unwrap();
     recycled.mult(&xm, &mut y_rec).unwrap();
     assert_eq!(y_rec.to_local_vec().unwrap(), y_arr, "recycled arrays, same product");
@@ -146,9 +152,12 @@ fn safe_layer() {
     assert_eq!(bin.held(), Some((cols.len() + 100, cols.len() + 100)));
     let (c3, v3) = bin.take();
     assert!(c3.is_empty() && v3.is_empty() && c3.capacity() == cols.len() + 100 && bin.held().is_none());
-    let first = Matrix::from_csr_values_recycled(&s, ptr.clone(), cols.clone(), vals.clone(), &bin).unwrap();
-    let second =
-        Matrix::from_csr_values_recycled(&s, ptr.clone(), [cols.clone(), vec![0; 7]].concat(), vals.clone(), &bin);
+    let first = Matrix::from_rows_recycled(&s, full_rows(ptr.clone(), cols.clone(), vals.clone()), &bin).unwrap();
+    let second = Matrix::from_rows_recycled(
+        &s,
+        full_rows(ptr.clone(), [cols.clone(), vec![0; 7]].concat(), vals.clone()),
+        &bin,
+    );
     assert!(second.is_err(), "bad arrays accepted");
     assert_eq!(bin.held(), None, "a refused matrix's arrays are freed, not binned");
     drop(first);
@@ -304,7 +313,7 @@ fn safe_layer() {
     };
     let bin = ArrayBin::default();
     let (p1, c1, v1) = tridiagonal(n + 7, 1.0);
-    let first = Matrix::from_csr_values_recycled(&s, p1, c1, v1, &bin).unwrap();
+    let first = Matrix::from_rows_recycled(&s, full_rows(p1, c1, v1), &bin).unwrap();
     ksp.set_reuse_preconditioner(false).unwrap();
     ksp.set_operators(&first).unwrap();
     assert!(ksp.solve(&b2, &mut x2).unwrap().reason.converged());
@@ -314,7 +323,7 @@ fn safe_layer() {
     assert!(bin.held().is_some(), "released, and not freed");
     assert!(ksp.solve(&b2, &mut x2).is_err(), "a solve without an operator accepted");
     let (p2, c2, v2) = tridiagonal(n + 7, 2.0);
-    let next = Matrix::from_csr_values_recycled(&s, p2, c2, v2, &bin).unwrap();
+    let next = Matrix::from_rows_recycled(&s, full_rows(p2, c2, v2), &bin).unwrap();
     ksp.set_reuse_preconditioner(true).unwrap();
     ksp.set_operators(&next).unwrap();
     assert!(ksp.solve(&b2, &mut x2).unwrap().reason.converged());

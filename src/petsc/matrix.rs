@@ -177,30 +177,21 @@ impl<'s> Matrix<'s> {
         Matrix::csr_in_place(session, row_ptr, None, cols, vals, None)
     }
 
-    /// As [`Matrix::from_csr_values`], and when PETSc destroys the Mat its
-    /// column and value arrays (of the diagonal block, on several ranks) go
-    /// into `bin` for the next matrix, if the bin is empty, instead of back
-    /// to the allocator. A matrix rebuilt every step then reuses memory
-    /// that is already mapped: arrays of tens of megabytes and more come
-    /// from `mmap` and go back to the system when freed, and touching them
-    /// afresh each step cost page faults and page clearing, 6 % of the
-    /// single-core tank bench at 10⁴–10⁶ particles (perf).
-    pub fn from_csr_values_recycled(
-        session: &'s Session,
-        row_ptr: Vec<i32>,
-        cols: Vec<i32>,
-        vals: Vec<f64>,
-        bin: &ArrayBin,
-    ) -> Result<Matrix<'s>> {
-        Matrix::csr_in_place(session, row_ptr, None, cols, vals, Some(bin.clone()))
-    }
-
-    /// As [`Matrix::from_csr_values_recycled`], from rows with room: row `r`
-    /// holds its entries in the first `rows.len[r]` of its slots
+    /// As [`Matrix::from_csr_values`], from rows with room: row `r` holds
+    /// its entries in the first `rows.len[r]` of its slots
     /// `rows.start[r]..rows.start[r + 1]`. The rows are closed up in place
     /// (each moves left, never past its own start; a row with every slot used
     /// stays where it is), checked and, on several ranks, split into the two
     /// blocks, all in one pass over the entries.
+    ///
+    /// When PETSc destroys the Mat its column and value arrays (of the
+    /// diagonal block, on several ranks) go into `bin` for the next matrix,
+    /// if the bin is empty, instead of back to the allocator. A matrix
+    /// rebuilt every step then reuses memory that is already mapped: arrays
+    /// of tens of megabytes and more come from `mmap` and go back to the
+    /// system when freed, and touching them afresh each step cost page
+    /// faults and page clearing, 6 % of the single-core tank bench at
+    /// 10⁴–10⁶ particles (perf).
     pub fn from_rows_recycled(session: &'s Session, rows: RowsWithRoom, bin: &ArrayBin) -> Result<Matrix<'s>> {
         let RowsWithRoom { start, len, cols, vals } = rows;
         Matrix::csr_in_place(session, start, Some(len), cols, vals, Some(bin.clone()))
@@ -554,7 +545,7 @@ impl Drop for Held {
 }
 
 /// One spare pair of column and value arrays, handed from a destroyed matrix
-/// to the next (see [`Matrix::from_csr_values_recycled`]). Cloning shares the bin.
+/// to the next (see [`Matrix::from_rows_recycled`]). Cloning shares the bin.
 #[derive(Clone, Default)]
 pub struct ArrayBin(std::sync::Arc<std::sync::Mutex<Option<Spare>>>);
 
