@@ -150,10 +150,15 @@ fn mps_with_a_kernels_weights_is_its_isph_twin() {
 fn the_integral_normalisation_runs_on_the_dam_break() {
     // A classical weight under the integral constants: n* would sit at half
     // the integral n0; the free-surface criterion compares with the n0 the
-    // lattice reaches, so only the surface is free.
-    let (s, dir) = built_in("integral", &["--weight", "cubic", "--max-steps", "200"], &[]);
+    // lattice reaches, so only the surface is free. To t = 0.2 s, before the
+    // particles pile up in the corner the column leaves (t ≈ 0.23 s at a/20;
+    // the cubic weight's gradient vanishes at r = 0) and the impact, where
+    // this weight blows up (README, "Every option, measured"): whether it
+    // survives that at a/20 changes with the solver's tolerance (rtol 1e-7 on
+    // the build of 9fcdf46 stops at step 112, 1e-6 passes).
+    let (s, dir) = built_in("integral", &["--weight", "cubic", "--end", "0.2"], &[]);
     assert_eq!(s["status"], "finished", "{s}");
-    assert_eq!(s["steps"], 200);
+    assert!((s["time"].as_f64().unwrap() - 0.2).abs() < 1e-9, "{s}");
     let csv = std::fs::read_to_string(dir.join("timeseries.csv")).unwrap();
     let mut lines = csv.lines();
     let head: Vec<&str> = lines.next().unwrap().split(',').collect();

@@ -7,7 +7,7 @@ use crate::parallel::{self, Decomposition, Halo};
 use crate::particles::{Kind, Particles};
 use crate::petsc::{interrupt, Session};
 use crate::scene::{self, Method, MpsMethod, Scene};
-use crate::solver::{failure, Projection, StepReport};
+use crate::solver::{failure, PcHistory, Projection, StepReport};
 use anyhow::{bail, ensure, Context, Result};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -434,23 +434,27 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
     let mut progress = Progress::with_mode(mode, t, scene.time.end);
     // Ctrl-C, SIGTERM, SIGUSR1: after PETSc's own handlers (Session::init), so ours win.
     interrupt::install().context("cannot install the handler of SIGINT, SIGTERM and SIGUSR1")?;
-    let checkpoint =
-        |state: &Particles, step: usize, t: f64, next_frame: f64, counters: Counters| -> Result<Option<PathBuf>> {
-            let Some(f) = &folder else { return Ok(None) };
-            let path = f.checkpoint_path(step, checkpoint::EXT);
-            Checkpoint {
-                scene_name: name.clone(),
-                scene_toml: scene_toml.clone(),
-                step: step as u64,
-                time: t,
-                next_frame,
-                counters,
-                checkpoint_every: every.unwrap_or(0) as u64,
-                particles: state.clone(),
-            }
-            .write(&path)?;
-            Ok(Some(path))
-        };
+    let checkpoint = |state: &Particles,
+                      (step, t, next_frame): (usize, f64, f64),
+                      counters: Counters,
+                      pc: PcHistory|
+     -> Result<Option<PathBuf>> {
+        let Some(f) = &folder else { return Ok(None) };
+        let path = f.checkpoint_path(step, checkpoint::EXT);
+        Checkpoint {
+            scene_name: name.clone(),
+            scene_toml: scene_toml.clone(),
+            step: step as u64,
+            time: t,
+            next_frame,
+            counters,
+            checkpoint_every: every.unwrap_or(0) as u64,
+            pc,
+            particles: state.clone(),
+        }
+        .write(&path)?;
+        Ok(Some(path))
+    };
 
     let wall0 = Instant::now();
     let setup_seconds = wall0.duration_since(t_run).as_secs_f64();
@@ -481,10 +485,11 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
     // This rank's particles before the step (on rank 0, every particle once
     // gathered after a failure).
     let mut last_good = state.clone();
-    let (mut t_good, mut step_good) = (t, step);
+    let (mut t_good, mut step_good, mut pc_good) = (t, step, solver.ppe.history());
     let mut failure: Option<anyhow::Error> = None;
-    if start.is_some() {
+    if let Some((c, _)) = &start {
         // The unbroken run rebuilt its hierarchy right after this checkpoint.
+        solver.ppe.restore_history(c.pc)?;
         solver.ppe.force_rebuild();
     }
     while t < scene.time.end * (1.0 - 1e-12) && step < max_steps {
@@ -493,7 +498,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
             dt = scene.time.end - t;
         }
         last_good.clone_from(&state);
-        (t_good, step_good) = (t, step);
+        (t_good, step_good, pc_good) = (t, step, solver.ppe.history());
         let t_step = Instant::now();
         let stepped = match ranks.as_mut() {
             None => solver.step_after(&last_good, &mut state, dt),
@@ -661,7 +666,8 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
             }
         }
         if checkpoint_due {
-            written = written.and_then(|()| checkpoint(here, step, t, next_frame, counts).map(drop));
+            written =
+                written.and_then(|()| checkpoint(here, (step, t, next_frame), counts, solver.ppe.history()).map(drop));
             // Both this run and one restarted here start the next step from a
             // fresh AMG hierarchy, so they take the same iterates.
             solver.ppe.force_rebuild();
@@ -673,7 +679,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
             if let Some(ts) = series.take() {
                 ts.finish()?;
             }
-            let path = checkpoint(here, step, t, next_frame, counts)?;
+            let path = checkpoint(here, (step, t, next_frame), counts, solver.ppe.history())?;
             if let Some(fr) = frames.as_mut() {
                 fr.write(here, t, step as u64)?;
             }
@@ -708,7 +714,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
                 None => Ok(String::new()),
             };
             let saved = saved.unwrap_or_else(|w| format!("; writing the last good state failed too: {w:#}"));
-            let ck = match checkpoint(&last_good, step_good, t_good, next_frame, counts) {
+            let ck = match checkpoint(&last_good, (step_good, t_good, next_frame), counts, pc_good) {
                 Ok(Some(p)) => format!(" and checkpoint {}", p.display()),
                 Ok(None) => String::new(),
                 Err(w) => format!("; writing its checkpoint failed: {w:#}"),
@@ -775,6 +781,10 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         .insert("ksp_iterations_mean", counts.its_total as f64 / step.max(1) as f64)?
         .insert("ksp_iterations_max", counts.its_max)?
         .insert("pc_setups", counts.rebuilds)?
+        .insert("pc_aggressive_from_step", {
+            let after = solver.ppe.history().aggressive_after;
+            (after > 0).then_some(after + 1)
+        })?
         .insert("wall_crossings", counts.crossings)?
         .insert("stage_seconds", &solver.times)?
         .insert("stages_run", &solver.runs)?

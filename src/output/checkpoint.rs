@@ -8,7 +8,8 @@
 //! length   u64      bytes of the payload that follows
 //! checksum u64      FNV-1a (64 bit) of the payload
 //! payload  scene name, scene (TOML), step, time, next frame time, run
-//!          counters, checkpoint interval, then the particles array by array
+//!          counters, checkpoint interval, the pressure solver's history
+//!          (version 2 on), then the particles array by array
 //! ```
 //! The scene is stored in full (the effective scene, after command-line
 //! overrides), so a restart needs no other input. A file that is not a
@@ -18,11 +19,12 @@
 use super::atomic::write_atomic;
 use crate::geometry::Vec3;
 use crate::particles::{Kind, Particles};
+use crate::solver::PcHistory;
 use anyhow::{bail, ensure, Context, Result};
 use std::path::Path;
 
 pub const MAGIC: &[u8; 8] = b"MPSPHCKP";
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 const HEADER: usize = 8 + 4 + 8 + 8;
 /// The file extension of checkpoints (`checkpoint_000042.ckpt`).
 pub const EXT: &str = "ckpt";
@@ -61,6 +63,9 @@ pub struct Checkpoint {
     /// The run's `--checkpoint-every` (0: none), inherited by a restart: the
     /// forced AMG rebuild after each checkpoint is part of the iterates.
     pub checkpoint_every: u64,
+    /// The reuse policy's history (`PcHistory`; a version 1 file has none:
+    /// the default, as at a run's start).
+    pub pc: PcHistory,
     pub particles: Particles,
 }
 
@@ -79,6 +84,10 @@ impl Checkpoint {
         b.extend(self.next_frame.to_le_bytes());
         let c = &self.counters;
         for v in [c.its_total, c.its_max, c.crossings, c.rebuilds, self.checkpoint_every] {
+            b.extend(v.to_le_bytes());
+        }
+        let pc = &self.pc;
+        for v in [pc.rebuilt_bits, pc.solves, pc.aggressive_after] {
             b.extend(v.to_le_bytes());
         }
         b.extend((p.len() as u64).to_le_bytes());
@@ -119,8 +128,8 @@ impl Checkpoint {
         let u64_at = |o: usize| u64::from_le_bytes(bytes[o..o + 8].try_into().expect("8 bytes"));
         let version = u32_at(8);
         ensure!(
-            version == FORMAT_VERSION,
-            "{what} is a version {version} checkpoint; this mpsph reads version {FORMAT_VERSION} only"
+            version == 1 || version == FORMAT_VERSION,
+            "{what} is a version {version} checkpoint; this mpsph reads versions 1 to {FORMAT_VERSION}"
         );
         let length = u64_at(12);
         let have = (bytes.len() - HEADER) as u64;
@@ -151,6 +160,20 @@ impl Checkpoint {
             rebuilds: r.u64()?,
         };
         let checkpoint_every = r.u64()?;
+        let pc = if version >= 2 {
+            let (rebuilt_bits, solves, aggressive_after) = (r.u32()?, r.u32()?, r.u32()?);
+            ensure!(
+                aggressive_after <= solves,
+                "{what}: the pressure solver coarsens aggressively after {aggressive_after} solves, of {solves}"
+            );
+            PcHistory {
+                rebuilt_bits,
+                solves,
+                aggressive_after,
+            }
+        } else {
+            PcHistory::default()
+        };
         let n = r.u64()? as usize;
         // Bytes per particle: id 4, kind 1, x and u 48, p and n 16, free surface 1.
         ensure!(
@@ -188,6 +211,7 @@ impl Checkpoint {
             next_frame,
             counters,
             checkpoint_every,
+            pc,
             particles: p,
         })
     }
@@ -273,6 +297,11 @@ mod tests {
                 rebuilds: 2,
             },
             checkpoint_every: 5,
+            pc: PcHistory {
+                rebuilt_bits: 0b1011,
+                solves: 4,
+                aggressive_after: 3,
+            },
             particles: p,
         }
     }
@@ -290,6 +319,35 @@ mod tests {
         let c = sample();
         let back = Checkpoint::from_bytes(&c.to_bytes(), "t").unwrap();
         assert_eq!(back, c);
+    }
+
+    /// A file of `version` around `payload`, with its checksum.
+    fn file_of(version: u32, payload: &[u8]) -> Vec<u8> {
+        let mut f = Vec::new();
+        f.extend(MAGIC);
+        f.extend(version.to_le_bytes());
+        f.extend((payload.len() as u64).to_le_bytes());
+        f.extend(fnv1a(payload).to_le_bytes());
+        f.extend(payload);
+        f
+    }
+
+    #[test]
+    fn a_version_1_file_reads_with_the_history_of_a_start() {
+        // Version 1: the same payload without the pressure solver's 12 bytes.
+        let c = sample();
+        let b = c.to_bytes();
+        let at = HEADER + 8 + c.scene_name.len() + 8 + c.scene_toml.len() + 3 * 8 + 5 * 8;
+        let v1: Vec<u8> = b[HEADER..at].iter().chain(&b[at + 12..]).copied().collect();
+        let back = Checkpoint::from_bytes(&file_of(1, &v1), "t").unwrap();
+        assert_eq!(back.pc, PcHistory::default());
+        assert_eq!(back.particles, c.particles);
+        assert_eq!((back.step, back.checkpoint_every), (c.step, c.checkpoint_every));
+        // Aggressive after more solves than there were, under a valid checksum.
+        let mut v2 = b[HEADER..].to_vec();
+        v2[at - HEADER + 8] = 5;
+        let e = Checkpoint::from_bytes(&file_of(2, &v2), "t").unwrap_err().to_string();
+        assert!(e.contains("after 5 solves, of 4"), "{e}");
     }
 
     #[test]

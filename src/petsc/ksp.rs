@@ -156,6 +156,26 @@ impl<'s> Ksp<'s> {
         })
     }
 
+    /// From the next solve on, BoomerAMG builds its hierarchies with one level
+    /// of aggressive coarsening (`-pc_hypre_boomeramg_agg_nl 1`, unless the
+    /// user gave a value): cheaper to build, for more iterations. The better
+    /// trade where a new hierarchy is built nearly every solve (a moving free
+    /// surface; README, "PETSc options"). Returns false, changing nothing,
+    /// where the options have set another preconditioner (before they are
+    /// read the default stands, read only by hypre's).
+    pub fn coarsen_aggressively(&mut self) -> Result<bool> {
+        if self.from_options_done && self.pc_type()?.as_deref() != Some("hypre") {
+            return Ok(false);
+        }
+        let name = format!("-{}pc_hypre_boomeramg_agg_nl", self.config.prefix);
+        if !self.defaults.iter().any(|(n, _)| *n == name) {
+            self.defaults.push((name, "1".to_string()));
+            // Read again (the user's options still win) with the next operator.
+            self.from_options_done = false;
+        }
+        Ok(true)
+    }
+
     /// `KSPCreate` with the prefix and tolerances of `config`.
     fn create_raw(session: &'s Session, config: &KspConfig) -> Result<ffi::KSP> {
         let mut raw: ffi::KSP = std::ptr::null_mut();
@@ -345,6 +365,17 @@ impl<'s> Ksp<'s> {
 
     /// "cg + hypre", the types in effect after the options were applied.
     pub fn describe(&self) -> Result<String> {
+        let unset = || "(unset)".to_string();
+        Ok(format!(
+            "{}{} + {}",
+            self.config.prefix,
+            self.ksp_type()?.unwrap_or_else(unset),
+            self.pc_type()?.unwrap_or_else(unset)
+        ))
+    }
+
+    /// The preconditioner's type, if one is set.
+    fn pc_type(&self) -> Result<Option<String>> {
         let mut pt: *const c_char = std::ptr::null();
         let mut pc: ffi::PC = std::ptr::null_mut();
         // SAFETY: valid KSP; the type string is owned by PETSc.
@@ -352,13 +383,7 @@ impl<'s> Ksp<'s> {
             check("KSPGetPC", ffi::KSPGetPC(self.raw, &mut pc))?;
             check("PCGetType", ffi::PCGetType(pc, &mut pt))?;
         }
-        let unset = || "(unset)".to_string();
-        let pc_type = petsc_string(pt).unwrap_or_else(unset);
-        Ok(format!(
-            "{}{} + {pc_type}",
-            self.config.prefix,
-            self.ksp_type()?.unwrap_or_else(unset)
-        ))
+        Ok(petsc_string(pt))
     }
 
     /// The KSP's type, if one is set.

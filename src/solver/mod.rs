@@ -24,7 +24,7 @@ pub mod viscous;
 
 pub use discretisation::Discretisation;
 pub use failure::Failure;
-pub use pressure::{PpeReport, PpeSystem, PressureSolver, ReusePolicy};
+pub use pressure::{PcHistory, PpeReport, PpeSystem, PressureSolver, ReusePolicy};
 pub use stages::WallPlane;
 
 use crate::geometry::{Domain, Vec3};

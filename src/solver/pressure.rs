@@ -48,6 +48,9 @@ pub struct ReusePolicy {
     pub max_age: usize,
     /// Rebuild when iterations exceed `growth ×` those right after the last setup (+2).
     pub growth: f64,
+    /// Once the hierarchy was rebuilt for `aggressive.0` of the last
+    /// `aggressive.1` solves (≤ 32), build it with aggressive coarsening.
+    pub aggressive: (u32, u32),
 }
 
 impl Default for ReusePolicy {
@@ -55,8 +58,23 @@ impl Default for ReusePolicy {
         ReusePolicy {
             max_age: 100,
             growth: 1.5,
+            aggressive: (6, 8),
         }
     }
+}
+
+/// What the reuse policy has seen of the last solves, and what it chose:
+/// carried across a restart (`Checkpoint`), so that the restarted run builds
+/// its hierarchies as the unbroken one does.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PcHistory {
+    /// The last solves, one bit each (the latest lowest): hierarchy rebuilt.
+    pub rebuilt_bits: u32,
+    /// Solves so far (saturating): one a step.
+    pub solves: u32,
+    /// Hierarchies are built with aggressive coarsening after this many
+    /// solves (0: not), i.e. from step `aggressive_after + 1` on.
+    pub aggressive_after: u32,
 }
 
 /// What one PPE solve did.
@@ -129,6 +147,7 @@ pub struct PressureSolver<'s> {
     pub reuse_row_order: bool,
     age: usize,
     its_after_setup: usize,
+    history: PcHistory,
     /// The ids of this rank's rows, and the global row count, of the matrix
     /// the hierarchy was last used with.
     last_unknowns: (Vec<u32>, usize),
@@ -162,6 +181,7 @@ impl<'s> PressureSolver<'s> {
             reuse_row_order: true,
             age: 0,
             its_after_setup: 0,
+            history: PcHistory::default(),
             last_unknowns: (Vec::new(), 0),
             rebuild_next: false,
             dump_dir: None,
@@ -594,6 +614,21 @@ impl<'s> PressureSolver<'s> {
             self.its_after_setup = stats.iterations;
         }
         self.age += 1;
+        // A hierarchy rebuilt nearly every solve costs more to build than to
+        // use: built cheaper from the next one on (the same on every rank:
+        // the decisions to rebuild are).
+        let h = &mut self.history;
+        h.rebuilt_bits = (h.rebuilt_bits << 1) | u32::from(rebuild);
+        h.solves = h.solves.saturating_add(1);
+        let (k, of) = self.policy.aggressive;
+        let window = if of >= 32 { u32::MAX } else { (1u32 << of) - 1 };
+        if h.aggressive_after == 0
+            && h.solves >= of
+            && (h.rebuilt_bits & window).count_ones() >= k
+            && self.ksp.coarsen_aggressively()?
+        {
+            h.aggressive_after = h.solves;
+        }
         if let Some(ns) = &ns {
             ns.remove_from(&mut x)?;
         }
@@ -638,6 +673,20 @@ impl<'s> PressureSolver<'s> {
         self.bin = ArrayBin::default();
         self.order = Vec::new();
         self.order_ptr = Vec::new();
+    }
+
+    /// The reuse policy's history, for a checkpoint.
+    pub fn history(&self) -> PcHistory {
+        self.history
+    }
+
+    /// Continues from `history` (a restart): the same choices from here on.
+    pub fn restore_history(&mut self, history: PcHistory) -> Result<()> {
+        self.history = history;
+        if history.aggressive_after > 0 {
+            self.ksp.coarsen_aggressively()?;
+        }
+        Ok(())
     }
 
     /// Makes the next solve rebuild the AMG hierarchy. Called after every
