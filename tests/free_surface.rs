@@ -146,6 +146,45 @@ fn mps_with_a_kernels_weights_is_its_isph_twin() {
     assert!(dp <= 1e-8 * p_max, "pressures differ by {dp} Pa (max {p_max})");
 }
 
+/// A hierarchy rebuilt every step (the dam break's surface moves, so its
+/// unknowns change) is built with aggressive coarsening from step 9 on (6 of
+/// the last 8 solves rebuilt), one built once a run (the tank at rest) never
+/// is, and a value the user gives wins (README, "PETSc options"). BoomerAMG
+/// says what it built in `-ksp_view`, after every solve.
+#[test]
+fn a_hierarchy_rebuilt_every_step_coarsens_aggressively_unless_told_not_to() {
+    let levels = |test: &str, scene: Option<&str>, petsc: &[&str]| {
+        let dir = scratch(test);
+        let mut c = mpsph();
+        c.arg("run").args(scene);
+        c.args(["--quiet", "--spacing", A20, "--max-steps", "12", "--out"])
+            .arg(&dir)
+            .args(["--", "-ksp_view"])
+            .args(petsc);
+        let (ok, out, err) = run(&mut c);
+        assert!(ok, "{test}: {err}");
+        let key = "Number of levels of aggressive coarsening";
+        let levels: Vec<u32> = out
+            .lines()
+            .filter_map(|l| l.trim().strip_prefix(key))
+            .map(|v| v.trim().parse().unwrap())
+            .collect();
+        assert_eq!(levels.len(), 12, "{test}: one view a solve:\n{out}");
+        let s = read_json(&dir.join("summary.json"));
+        (s["pc_aggressive_from_step"].clone(), levels)
+    };
+    let (from, l) = levels("aggressive_dam_break", None, &[]);
+    assert_eq!(from, 9);
+    assert_eq!(l, [0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1]);
+    let (from, l) = levels("aggressive_told_not", None, &["-pc_hypre_boomeramg_agg_nl", "0"]);
+    assert!(from.is_null(), "{from}");
+    assert!(l.iter().all(|&k| k == 0), "{l:?}");
+    let tank = format!("{}/cases/hydrostatic.toml", env!("CARGO_MANIFEST_DIR"));
+    let (from, l) = levels("aggressive_tank", Some(&tank), &[]);
+    assert!(from.is_null(), "{from}");
+    assert!(l.iter().all(|&k| k == 0), "{l:?}");
+}
+
 #[test]
 fn the_integral_normalisation_runs_on_the_dam_break() {
     // A classical weight under the integral constants: n* would sit at half

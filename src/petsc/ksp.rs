@@ -162,12 +162,13 @@ impl<'s> Ksp<'s> {
     /// trade where a new hierarchy is built nearly every solve (a moving free
     /// surface; README, "PETSc options"). Returns false, changing nothing,
     /// where the options have set another preconditioner (before they are
-    /// read the default stands, read only by hypre's).
+    /// read the default stands, read only by hypre's) or the user (or the
+    /// scene) gave the option.
     pub fn coarsen_aggressively(&mut self) -> Result<bool> {
-        if self.from_options_done && self.pc_type()?.as_deref() != Some("hypre") {
+        let name = format!("-{}pc_hypre_boomeramg_agg_nl", self.config.prefix);
+        if self.session.has_option(&name)? || (self.from_options_done && self.pc_type()?.as_deref() != Some("hypre")) {
             return Ok(false);
         }
-        let name = format!("-{}pc_hypre_boomeramg_agg_nl", self.config.prefix);
         if !self.defaults.iter().any(|(n, _)| *n == name) {
             self.defaults.push((name, "1".to_string()));
             // Read again (the user's options still win) with the next operator.
