@@ -77,6 +77,18 @@ pub struct PcHistory {
     pub aggressive_after: u32,
 }
 
+impl PcHistory {
+    /// Records a solve (whether it rebuilt the hierarchy); true when, by
+    /// `policy` (`ReusePolicy::aggressive`), hierarchies should coarsen
+    /// aggressively from now on and do not yet.
+    fn record(&mut self, rebuilt: bool, (k, of): (u32, u32)) -> bool {
+        self.rebuilt_bits = (self.rebuilt_bits << 1) | u32::from(rebuilt);
+        self.solves = self.solves.saturating_add(1);
+        let window = if of >= 32 { u32::MAX } else { (1u32 << of) - 1 };
+        self.aggressive_after == 0 && self.solves >= of && (self.rebuilt_bits & window).count_ones() >= k
+    }
+}
+
 /// What one PPE solve did.
 #[derive(Clone, Debug)]
 pub struct PpeReport {
@@ -617,17 +629,8 @@ impl<'s> PressureSolver<'s> {
         // A hierarchy rebuilt nearly every solve costs more to build than to
         // use: built cheaper from the next one on (the same on every rank:
         // the decisions to rebuild are).
-        let h = &mut self.history;
-        h.rebuilt_bits = (h.rebuilt_bits << 1) | u32::from(rebuild);
-        h.solves = h.solves.saturating_add(1);
-        let (k, of) = self.policy.aggressive;
-        let window = if of >= 32 { u32::MAX } else { (1u32 << of) - 1 };
-        if h.aggressive_after == 0
-            && h.solves >= of
-            && (h.rebuilt_bits & window).count_ones() >= k
-            && self.ksp.coarsen_aggressively()?
-        {
-            h.aggressive_after = h.solves;
+        if self.history.record(rebuild, self.policy.aggressive) && self.ksp.coarsen_aggressively()? {
+            self.history.aggressive_after = self.history.solves;
         }
         if let Some(ns) = &ns {
             ns.remove_from(&mut x)?;
@@ -1009,7 +1012,38 @@ fn shell_word(w: &str) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::{merge_in_order, pin_floating_groups, shell_word, NO_ENTRY};
+    use super::{merge_in_order, pin_floating_groups, shell_word, PcHistory, ReusePolicy, NO_ENTRY};
+
+    /// The first solve (1-based) after which the rule says to coarsen
+    /// aggressively, for rebuild flags `flags` (`1`: rebuilt), if any.
+    fn switch_after(flags: &str, policy: (u32, u32)) -> Option<u32> {
+        let mut h = PcHistory::default();
+        for c in flags.chars() {
+            if h.record(c == '1', policy) {
+                return Some(h.solves);
+            }
+        }
+        None
+    }
+
+    #[test]
+    fn hierarchies_coarsen_aggressively_once_rebuilt_for_6_of_the_last_8_solves() {
+        let policy = ReusePolicy::default().aggressive;
+        assert_eq!(policy, (6, 8));
+        // Rebuilt every solve: not before 8 solves are seen.
+        assert_eq!(switch_after("1111111111", policy), Some(8));
+        // The dam break's start (the second solve kept the hierarchy).
+        assert_eq!(switch_after("1011111111", policy), Some(8));
+        // Five of the first eight; the ninth rebuilds and the first (kept) leaves the window.
+        assert_eq!(switch_after("011011011", policy), Some(9));
+        // Every other solve (a growth rule that rebuilds in turn), or once a run: never.
+        assert_eq!(switch_after(&"10".repeat(50), policy), None);
+        assert_eq!(switch_after(&format!("1{}", "0".repeat(99)), policy), None);
+        // Only the last 8 count: six rebuilds spread over twelve solves are not enough.
+        assert_eq!(switch_after("110100110100", policy), None);
+        // A window of 32 solves, the whole history.
+        assert_eq!(switch_after(&"1".repeat(40), (32, 32)), Some(32));
+    }
 
     /// Sort by column, repeats summed in slot order: what a fresh row gives.
     fn sorted(cols: &[i32], vals: &[f64]) -> Vec<(i32, f64)> {
