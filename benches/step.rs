@@ -67,8 +67,9 @@ fn main() {
         ("hydrostatic.toml", 0.0028, 20),
         ("hydrostatic.toml", 0.0009, 10),
         ("hydrostatic.toml", 0.00028, 3),
-        // Last: its solver options (`pressure.petsc_options`) stay in the
-        // process's options database for the cases after it.
+        // Last, as in the tables measured before its solver options
+        // (`pressure.petsc_options`) left the options database with its
+        // solver (`Session::scene_options`); they no longer reach the cases after it.
         ("taylor_green_isph.toml", 0.01, 20),
         ("taylor_green_isph.toml", 1.0 / 316.0, 10),
     ];
