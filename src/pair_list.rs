@@ -583,6 +583,18 @@ impl<'a> PairView<'a> {
         pre: impl Fn(&[Pair], &mut [f64]) + Sync,
         f: impl Fn(&Pair, f64, &mut T, &mut T) + Sync,
     ) {
+        self.combined_loop(out, (identity, combine), pre, move |p, v, _, a, b| f(p, v, a, b));
+    }
+
+    /// `for_each_pair_with` for an `f` also told whether the pair is in
+    /// the list's leading part.
+    fn combined_loop<T: Send + Sync + Copy>(
+        &self,
+        out: &mut [T],
+        (identity, combine): (T, impl Fn(&mut T, T) + Sync),
+        pre: impl Fn(&[Pair], &mut [f64]) + Sync,
+        f: impl Fn(&Pair, f64, bool, &mut T, &mut T) + Sync,
+    ) {
         if self.list.strip_of.is_empty() {
             self.split_loop(out, [&mut [], &mut []], pre, f);
             return;
@@ -635,6 +647,26 @@ impl<'a> PairView<'a> {
         self.for_each_pair_with(out, identity, combine, batch_of(c, which), nonzero(f));
     }
 
+    /// As `for_each_weighted_pair`, `f(pair, k, leads, a, b)` also told
+    /// whether the pair is in the list's leading part ([`PairList::leading`]):
+    /// one pass for a sum over every pair and one over the leading pairs,
+    /// each in the order of its own loop (a pair outside the leading part
+    /// comes after the leading pairs of its strip).
+    pub fn for_each_weighted_pair_marked<T: Send + Sync + Copy, C: PairCoefficients + ?Sized>(
+        &self,
+        (c, which): (&C, Radial),
+        out: &mut [T],
+        (identity, combine): (T, impl Fn(&mut T, T) + Sync),
+        f: impl Fn(&Pair, f64, bool, &mut T, &mut T) + Sync,
+    ) {
+        let f = move |p: &Pair, k: f64, lead: bool, a: &mut T, b: &mut T| {
+            if k != 0.0 {
+                f(p, k, lead, a, b);
+            }
+        };
+        self.combined_loop(out, (identity, combine), batch_of(c, which), f);
+    }
+
     /// As `for_each_weighted_pair`, leaving the spills uncombined (see
     /// `for_each_pair_split`).
     pub fn for_each_weighted_pair_split<T: Send, C: PairCoefficients + ?Sized>(
@@ -644,7 +676,8 @@ impl<'a> PairView<'a> {
         spills: [&mut [T]; 2],
         f: impl Fn(&Pair, f64, &mut T, &mut T) + Sync,
     ) {
-        self.split_loop(out, spills, batch_of(c, which), nonzero(f));
+        let f = nonzero(f);
+        self.split_loop(out, spills, batch_of(c, which), move |p, v, _, a, b| f(p, v, a, b));
     }
 
     /// As `for_each_pair`, leaving the spills uncombined (when there are
@@ -656,7 +689,7 @@ impl<'a> PairView<'a> {
         spills: [&mut [T]; 2],
         f: impl Fn(&Pair, &mut T, &mut T) + Sync,
     ) {
-        self.split_loop(out, spills, |_, _| {}, |p, _, a, b| f(p, a, b));
+        self.split_loop(out, spills, |_, _| {}, |p, _, _, a, b| f(p, a, b));
     }
 
     /// As `for_each_pair_split`, for a loop that reads only the particles
@@ -668,18 +701,18 @@ impl<'a> PairView<'a> {
         spills: [&mut [T]; 2],
         f: impl Fn(u32, u32, &mut T, &mut T) + Sync,
     ) {
-        self.split_loop_as(false, out, spills, |_, _| {}, |p, _, a, b| f(p.i, p.j, a, b));
+        self.split_loop_as(false, out, spills, |_, _| {}, |p, _, _, a, b| f(p.i, p.j, a, b));
     }
 
     /// The loop under every other: each strip's pairs in order, a batch of
     /// at most `BATCH` at a time, `pre` filling a number per pair of the
-    /// batch, then `f` per pair.
+    /// batch, then `f` per pair (told whether the pair leads).
     fn split_loop<T: Send>(
         &self,
         out: &mut [T],
         spills: [&mut [T]; 2],
         pre: impl Fn(&[Pair], &mut [f64]) + Sync,
-        f: impl Fn(&Pair, f64, &mut T, &mut T) + Sync,
+        f: impl Fn(&Pair, f64, bool, &mut T, &mut T) + Sync,
     ) {
         self.split_loop_as(true, out, spills, pre, f);
     }
@@ -691,7 +724,7 @@ impl<'a> PairView<'a> {
         out: &mut [T],
         spills: [&mut [T]; 2],
         pre: impl Fn(&[Pair], &mut [f64]) + Sync,
-        f: impl Fn(&Pair, f64, &mut T, &mut T) + Sync,
+        f: impl Fn(&Pair, f64, bool, &mut T, &mut T) + Sync,
     ) {
         let len = out.len();
         let [next, wrap] = spills;
@@ -710,6 +743,12 @@ impl<'a> PairView<'a> {
         ];
         let run = |k: usize, range: Range<usize>| {
             let views = &views;
+            // The strip's leading pairs end here (all of a leading view's do).
+            let lead_end = if self.list.leads.is_empty() {
+                range.end
+            } else {
+                self.list.leads[k]
+            };
             let mut values = [0.0; BATCH];
             let mut buf = [NO_PAIR; BATCH];
             for start in range.clone().step_by(BATCH) {
@@ -719,7 +758,7 @@ impl<'a> PairView<'a> {
                     .batch(start..(start + BATCH).min(range.end), &mut buf, with_dx);
                 let values = &mut values[..batch.len()];
                 pre(batch, values);
-                for (p, &v) in batch.iter().zip(values.iter()) {
+                for ((p, &v), x) in batch.iter().zip(values.iter()).zip(start..) {
                     let (i, j) = (p.i as usize, p.j as usize);
                     assert!(i != j && i < len && j < len, "pair ({i}, {j}) of {len} particles");
                     let (ti, tj) = (self.target(k, i), self.target(k, j));
@@ -737,7 +776,7 @@ impl<'a> PairView<'a> {
                             &mut *views[tj as usize].0.add(at(tj, j)),
                         )
                     };
-                    f(p, v, a, b);
+                    f(p, v, x < lead_end, a, b);
                 }
             }
         };
@@ -1030,6 +1069,55 @@ mod tests {
             assert_eq!(got, want, "{dim:?}: the leading pairs after demote");
             assert_eq!(split.len(), total);
             assert_eq!(split.all().len(), total);
+            // One loop over every pair, told which lead, sums the leading
+            // pairs with the bits of a loop over the leading part, and every
+            // pair with those of a loop over all. (Terms of very different
+            // sizes: any change of order changes the sums.)
+            let term = |p: &Pair| p.r() * 10f64.powi((p.i % 29) as i32 - 14);
+            let sum = |view: PairView<'_>| {
+                let mut out = vec![0.0; x.len()];
+                view.for_each_pair(
+                    &mut out,
+                    0.0,
+                    |o, s| *o += s,
+                    |p, a, b| {
+                        *a += term(p);
+                        *b -= term(p);
+                    },
+                );
+                out
+            };
+            let (leading, all) = (sum(split.leading()), sum(split.all()));
+            let mut marked = vec![(0.0, 0.0); x.len()];
+            let combine = |o: &mut (f64, f64), s: (f64, f64)| {
+                o.0 += s.0;
+                o.1 += s.1;
+            };
+            split.all().combined_loop(
+                &mut marked,
+                ((0.0, 0.0), combine),
+                |_, _| {},
+                |p, _, leads, a, b| {
+                    if leads {
+                        a.0 += term(p);
+                        b.0 -= term(p);
+                    }
+                    a.1 += term(p);
+                    b.1 -= term(p);
+                },
+            );
+            let same = |a: f64, b: f64| a.to_bits() == b.to_bits();
+            assert!(
+                marked
+                    .iter()
+                    .zip(leading.iter().zip(&all))
+                    .all(|(m, (l, a))| same(m.0, *l) && same(m.1, *a)),
+                "{dim:?}: the marked loop's sums"
+            );
+            assert!(
+                leading.iter().zip(&all).any(|(l, a)| !same(*l, *a)),
+                "{dim:?}: no pair outside the leading part"
+            );
         }
     }
 

@@ -60,6 +60,34 @@ impl Workspace {
         (first, second, split(carve(rest, nc, c).0, lens))
     }
 
+    /// As [`Workspace::lend_three`], with `nd` values of a fourth type first.
+    pub fn lend_four<
+        D: Copy + Send + Sync,
+        A: Copy + Send + Sync,
+        B: Copy + Send + Sync,
+        C: Copy + Send + Sync,
+        const K: usize,
+    >(
+        &mut self,
+        (nd, d): (usize, D),
+        (na, a): (usize, A),
+        (nb, b): (usize, B),
+        (lens, c): ([usize; K], C),
+    ) -> FourLent<'_, D, A, B, C, K> {
+        let nc = total(&lens);
+        let parts = [
+            words_for::<D>(nd),
+            words_for::<A>(na),
+            words_for::<B>(nb),
+            words_for::<C>(nc),
+        ];
+        let words = self.grown(&parts);
+        let (zeroth, rest) = carve(words, nd, d);
+        let (first, rest) = carve(rest, na, a);
+        let (second, rest) = carve(rest, nb, b);
+        (zeroth, first, second, split(carve(rest, nc, c).0, lens))
+    }
+
     /// Frees the words (the next `lend` allocates again): for a stretch of
     /// the step with no stage scratch and much else alive, the PPE's solve.
     pub fn release(&mut self) {
@@ -106,6 +134,10 @@ impl Workspace {
         &mut self.words[..]
     }
 }
+
+/// What [`Workspace::lend_four`] lends: a slice of each of three types,
+/// then `K` slices of a fourth.
+pub type FourLent<'a, D, A, B, C, const K: usize> = (&'a mut [D], &'a mut [A], &'a mut [B], [&'a mut [C]; K]);
 
 /// The values of all the slices.
 fn total(lens: &[usize]) -> usize {
@@ -193,6 +225,19 @@ mod tests {
         assert_eq!(
             (a, &*b, &*c),
             (&mut [[2.0; 3]][..], &[true, true][..], &[-1, -1, -1][..])
+        );
+        assert_eq!(w.bytes(), 64);
+        // Four: 1 × 2 bytes (a word), 2 × 16 (4 words), 0 × 8, [1, 2] × 1 (a word): 6 words.
+        let (a, b, c, [d, e]) = w.lend_four((1, [7u8; 2]), (2, (0.5f64, 1u64)), (0, 0.0f64), ([1, 2], false));
+        assert_eq!(
+            (&*a, &*b, c.len(), &*d, &*e),
+            (
+                &[[7, 7]][..],
+                &[(0.5, 1), (0.5, 1)][..],
+                0,
+                &[false][..],
+                &[false, false][..]
+            )
         );
         assert_eq!(w.bytes(), 64);
         w.release();

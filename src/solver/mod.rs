@@ -778,13 +778,30 @@ impl<'s> Projection<'s> {
         let g_pi = self.gravity_in_pressure;
         let moments = self.stages.free_surface && (pc.surface_correction || g_pi != Vec3::zeros());
         let nt = if moments { n } else { 0 };
-        let (grad, tensor, [mass, dens]) =
-            self.work
-                .lend_three((n, Vec3::zeros()), (nt, Matrix3::zeros()), ([m, m], 0.0));
+        // (And shifting's scratch, stage 8: its ∇C over every pair takes the
+        // same G_ij as the plain gradient of Π over the leading ones, in one
+        // pass; the workspace is out of `self` until shifting is done.)
+        let shifting = self.scene.shifting.is_some();
+        let ns = if shifting { n } else { 0 };
+        let mut work = std::mem::take(&mut self.work);
+        let (pass, tensor, masses, [grad, shift, du]) = work.lend_four(
+            (ns, (Vec3::zeros(), Vec3::zeros(), false)),
+            (nt, Matrix3::zeros()),
+            (2 * m, 0.0),
+            ([n, ns, ns], Vec3::zeros()),
+        );
+        let (mass, dens) = masses.split_at_mut(m);
+        let fs = self.stages.free_surface.then_some(&state.free_surface[..]);
         let images = mirror::Images::new(&self.images, &self.cells, &self.walls, self.l0, &state.x);
         match pc.gradient {
             Gradient::Pmin | Gradient::Difference => {
-                operators::gradient(ppairs, &self.pi, ops, grad);
+                if shifting {
+                    stages::shift_pass(self.pairs.all(), ops, &state.kind, fs, Some(&self.pi), pass);
+                    let pass = &*pass;
+                    par_for_each(grad, |i, g| *g = pass[i].0);
+                } else {
+                    operators::gradient(ppairs, &self.pi, ops, grad);
+                }
                 images.add_gradient(&self.pi, ops, grad);
                 if pc.gradient == Gradient::Pmin {
                     // Koshizuka's repulsion relative to the least pressure P (not Π)
@@ -810,6 +827,9 @@ impl<'s> Projection<'s> {
                 let (mass, dens) = (&*mass, &*dens);
                 operators::symmetric_gradient(ppairs, &self.pi, mass, dens, self.disc.ops.as_ref(), grad)
             }
+        }
+        if shifting && !matches!(pc.gradient, Gradient::Pmin | Gradient::Difference) {
+            stages::shift_pass(self.pairs.all(), ops, &state.kind, fs, None, pass);
         }
         if self.stages.correction && pc.gradient != Gradient::Symmetric {
             let corr = &self.corr;
@@ -870,20 +890,11 @@ impl<'s> Projection<'s> {
             let u_max = self.global_max_speed(state, owned);
             let re = self.disc.radius;
             let dcoef = sh.coefficient * re * u_max * dt;
-            let fs = self.stages.free_surface.then_some(&state.free_surface[..]);
-            let (grad_c, [shift, du]) = self.work.lend_two((n, (Vec3::zeros(), false)), ([n, n], Vec3::zeros()));
-            stages::shifting(
-                self.pairs.all(),
-                self.disc.ops.as_ref(),
-                &state.kind,
-                fs,
-                stages::ShiftSize {
-                    d: dcoef,
-                    max: 0.2 * self.l0,
-                },
-                grad_c,
-                shift,
-            );
+            let size = stages::ShiftSize {
+                d: dcoef,
+                max: 0.2 * self.l0,
+            };
+            stages::shifting(&state.kind, fs, size, pass, shift);
             // The positions first: δr is then free to hold what the velocity
             // correction contracts with (the list keeps its own positions).
             let kind = &state.kind;
@@ -905,6 +916,7 @@ impl<'s> Projection<'s> {
                 }
             });
         }
+        self.work = work;
         let mut inside_wall = Vec::new();
         let wall_crossings = if self.stages.walls {
             self.runs.walls += 1;

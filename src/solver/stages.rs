@@ -57,10 +57,6 @@ pub fn relax_density(rho: f64, dt: f64, tau: f64, (kind, near): (&[Kind], &[bool
     });
 }
 
-/// Particle shifting `δr_i = −D ∇C_i` with `∇C_i = Σ_j G_ij (x_j − x_i)` (the
-/// gradient of the constant field "1"; Xu, Stansby & Laurence 2009) and
-/// `D = A r_e u_max Δt` (Skillen et al. 2013). Near a free surface only the
-/// tangential part is kept (Lind et al. 2012). Writes `δr` for fluid particles.
 /// The size of a shift: `δr = −D ∇C`, its length capped at `max`.
 #[derive(Clone, Copy, Debug)]
 pub struct ShiftSize {
@@ -68,48 +64,73 @@ pub struct ShiftSize {
     pub max: f64,
 }
 
-pub fn shifting<C: PairCoefficients + ?Sized>(
+/// What shifting reads of a particle's pairs, and the pressure gradient
+/// that can share their pass: `(⟨∇Π⟩_i, ∇C_i, near_i)`.
+pub type ShiftPass = (Vec3, Vec3, bool);
+
+/// Shifting's `∇C_i = Σ_j G_ij s_j (x_j − x_i)` (the gradient of the
+/// constant field "1"; Xu, Stansby & Laurence 2009) over every pair, and
+/// whether a free-surface fluid particle is among `i`'s neighbours, into
+/// `out[i].1` and `out[i].2`. Given `φ`, the same pass also sums the plain
+/// gradient `⟨∇φ⟩_i` (eq. 9's) over the list's leading pairs into
+/// `out[i].0`, with the bits of [`operators::gradient`] over
+/// `pairs.leading()`: one pass of `G_ij` where there were two (issue 10).
+/// Without `φ`, `out[i].0` is zero.
+pub fn shift_pass<C: PairCoefficients + ?Sized>(
     pairs: PairView<'_>,
     ops: &C,
     kind: &[Kind],
     free_surface: Option<&[bool]>,
-    size: ShiftSize,
-    grad_c: &mut [(Vec3, bool)],
-    out: &mut [Vec3],
+    gradient_of: Option<&[f64]>,
+    out: &mut [ShiftPass],
 ) {
-    let (d_coef, max_shift) = (size.d, size.max);
-    // ∇C_i, and whether a free-surface fluid particle is among the neighbours.
-    par_for_each(grad_c, |_, g| *g = (Vec3::zeros(), false));
-    let combine = |o: &mut (Vec3, bool), s: (Vec3, bool)| {
+    par_for_each(out, |_, o| *o = (Vec3::zeros(), Vec3::zeros(), false));
+    let combine = |o: &mut ShiftPass, s: ShiftPass| {
         o.0 += s.0;
-        o.1 |= s.1;
+        o.1 += s.1;
+        o.2 |= s.2;
     };
     let s = Factors::of(ops);
-    pairs.for_each_weighted_pair(
+    pairs.for_each_weighted_pair_marked(
         (ops, Radial::Grad),
-        grad_c,
-        ((Vec3::zeros(), false), combine),
-        |p, g, gi, gj| {
+        out,
+        ((Vec3::zeros(), Vec3::zeros(), false), combine),
+        |p, g, leads, oi, oj| {
             let (i, j) = (p.i as usize, p.j as usize);
-            gi.0 += (g * s.get(j)) * p.dx;
-            gj.0 -= (g * s.get(i)) * p.dx;
+            if let Some(phi) = gradient_of {
+                if leads {
+                    // `operators::gradient`'s term, in its order.
+                    let t = p.dx * (phi[j] - phi[i]) * g;
+                    oi.0 += t * s.get(j);
+                    oj.0 += t * s.get(i);
+                }
+            }
+            oi.1 += (g * s.get(j)) * p.dx;
+            oj.1 -= (g * s.get(i)) * p.dx;
             if let Some(fs) = free_surface {
                 if fs[i] && kind[i] == Kind::Fluid {
-                    gj.1 = true;
+                    oj.2 = true;
                 }
                 if fs[j] && kind[j] == Kind::Fluid {
-                    gi.1 = true;
+                    oi.2 = true;
                 }
             }
         },
     );
-    let grad_c = &*grad_c;
+}
+
+/// Particle shifting `δr_i = −D ∇C_i` from [`shift_pass`]'s `∇C` (`D = A
+/// r_e u_max Δt`, Skillen et al. 2013). Near a free surface only the
+/// tangential part is kept (Lind et al. 2012). Writes `δr` for fluid
+/// particles, zero for the others.
+pub fn shifting(kind: &[Kind], free_surface: Option<&[bool]>, size: ShiftSize, pass: &[ShiftPass], out: &mut [Vec3]) {
+    let (d_coef, max_shift) = (size.d, size.max);
     par_for_each(out, |i, o| {
         if kind[i] != Kind::Fluid {
             *o = Vec3::zeros();
             return;
         }
-        let (gc, near) = grad_c[i];
+        let (_, gc, near) = pass[i];
         let mut dr = -d_coef * gc;
         if let Some(fs) = free_surface {
             if fs[i] || near {
