@@ -40,10 +40,8 @@ impl Workspace {
         (na, a): (usize, A),
         (lens, b): ([usize; K], B),
     ) -> (&mut [A], [&mut [B]; K]) {
-        let nb = total(&lens);
-        let words = self.grown(&[words_for::<A>(na), words_for::<B>(nb)]);
-        let (first, rest) = carve(words, na, a);
-        (first, split(carve(rest, nb, b).0, lens))
+        let (_, _, a, b) = self.lend_four((0, ()), (0, ()), (na, a), (lens, b));
+        (a, b)
     }
 
     /// As [`Workspace::lend_two`], with `nb` values of a third type between.
@@ -53,14 +51,14 @@ impl Workspace {
         (nb, b): (usize, B),
         (lens, c): ([usize; K], C),
     ) -> (&mut [A], &mut [B], [&mut [C]; K]) {
-        let nc = total(&lens);
-        let words = self.grown(&[words_for::<A>(na), words_for::<B>(nb), words_for::<C>(nc)]);
-        let (first, rest) = carve(words, na, a);
-        let (second, rest) = carve(rest, nb, b);
-        (first, second, split(carve(rest, nc, c).0, lens))
+        let (_, a, b, c) = self.lend_four((0, ()), (na, a), (nb, b), (lens, c));
+        (a, b, c)
     }
 
-    /// As [`Workspace::lend_three`], with `nd` values of a fourth type first.
+    /// `nd` values of `D`, `na` of `A` and `nb` of `B`, each set to its
+    /// initial value, then `K` slices of `lens[k]` values of `C` set to `c`,
+    /// side by side in the same words (the other lends are this one's, with
+    /// empty first parts).
     pub fn lend_four<
         D: Copy + Send + Sync,
         A: Copy + Send + Sync,

@@ -37,8 +37,29 @@ fn scatter<C, T, const SYMMETRIC: bool>(
 
 /// `⟨∇φ⟩_i = Σ_j G_ij (φ_j − φ_i)(x_j − x_i)` (Koshizuka & Oka 1996; docs/MATH.md).
 pub fn gradient<C: PairCoefficients + ?Sized>(list: PairView<'_>, phi: &[f64], c: &C, out: &mut [Vec3]) {
-    let term = |p: &Pair| p.dx * (phi[p.j as usize] - phi[p.i as usize]);
-    scatter::<C, Vec3, true>(list, c, Radial::Grad, term, out);
+    par_for_each(out, |_, o| *o = Vec3::zeros());
+    let s = Factors::of(c);
+    list.for_each_weighted_pair((c, Radial::Grad), out, adding(), |p, g, oi, oj| {
+        add_gradient_terms(p, g, phi, &s, oi, oj);
+    });
+}
+
+/// Pair `p`'s terms of [`gradient`] at `g = g(r)`, added to `i`'s sum and
+/// `j`'s: for a loop that sums the gradient beside something else, with the
+/// same bits.
+#[inline]
+pub fn add_gradient_terms<C: PairCoefficients + ?Sized>(
+    p: &Pair,
+    g: f64,
+    phi: &[f64],
+    s: &Factors<'_, C>,
+    oi: &mut Vec3,
+    oj: &mut Vec3,
+) {
+    let (i, j) = (p.i as usize, p.j as usize);
+    let t = p.dx * (phi[j] - phi[i]) * g;
+    *oi += t * s.get(j);
+    *oj += t * s.get(i);
 }
 
 /// `⟨∇·u⟩_i = Σ_j G_ij (u_j − u_i)·(x_j − x_i)`.

@@ -97,13 +97,8 @@ pub fn shift_pass<C: PairCoefficients + ?Sized>(
         ((Vec3::zeros(), Vec3::zeros(), false), combine),
         |p, g, leads, oi, oj| {
             let (i, j) = (p.i as usize, p.j as usize);
-            if let Some(phi) = gradient_of {
-                if leads {
-                    // `operators::gradient`'s term, in its order.
-                    let t = p.dx * (phi[j] - phi[i]) * g;
-                    oi.0 += t * s.get(j);
-                    oj.0 += t * s.get(i);
-                }
+            if let (Some(phi), true) = (gradient_of, leads) {
+                operators::add_gradient_terms(p, g, phi, &s, &mut oi.0, &mut oj.0);
             }
             oi.1 += (g * s.get(j)) * p.dx;
             oj.1 -= (g * s.get(i)) * p.dx;
