@@ -644,7 +644,8 @@ impl<'a> PairView<'a> {
         (identity, combine): (T, impl Fn(&mut T, T) + Sync),
         f: impl Fn(&Pair, f64, &mut T, &mut T) + Sync,
     ) {
-        self.for_each_pair_with(out, identity, combine, batch_of(c, which), nonzero(f));
+        let f = nonzero(move |p, k, _, a, b| f(p, k, a, b));
+        self.combined_loop(out, (identity, combine), batch_of(c, which), f);
     }
 
     /// As `for_each_weighted_pair`, `f(pair, k, leads, a, b)` also told
@@ -659,12 +660,7 @@ impl<'a> PairView<'a> {
         (identity, combine): (T, impl Fn(&mut T, T) + Sync),
         f: impl Fn(&Pair, f64, bool, &mut T, &mut T) + Sync,
     ) {
-        let f = move |p: &Pair, k: f64, lead: bool, a: &mut T, b: &mut T| {
-            if k != 0.0 {
-                f(p, k, lead, a, b);
-            }
-        };
-        self.combined_loop(out, (identity, combine), batch_of(c, which), f);
+        self.combined_loop(out, (identity, combine), batch_of(c, which), nonzero(f));
     }
 
     /// As `for_each_weighted_pair`, leaving the spills uncombined (see
@@ -676,8 +672,8 @@ impl<'a> PairView<'a> {
         spills: [&mut [T]; 2],
         f: impl Fn(&Pair, f64, &mut T, &mut T) + Sync,
     ) {
-        let f = nonzero(f);
-        self.split_loop(out, spills, batch_of(c, which), move |p, v, _, a, b| f(p, v, a, b));
+        let f = nonzero(move |p, k, _, a, b| f(p, k, a, b));
+        self.split_loop(out, spills, batch_of(c, which), f);
     }
 
     /// As `for_each_pair`, leaving the spills uncombined (when there are
@@ -874,10 +870,10 @@ fn batch_of<C: PairCoefficients + ?Sized>(c: &C, which: Radial) -> impl Fn(&[Pai
 }
 
 /// `f` of a weighted loop, called only where the coefficient is not zero.
-fn nonzero<T>(f: impl Fn(&Pair, f64, &mut T, &mut T) + Sync) -> impl Fn(&Pair, f64, &mut T, &mut T) + Sync {
-    move |p, k, a, b| {
+fn nonzero<T>(f: impl Fn(&Pair, f64, bool, &mut T, &mut T) + Sync) -> impl Fn(&Pair, f64, bool, &mut T, &mut T) + Sync {
+    move |p, k, lead, a, b| {
         if k != 0.0 {
-            f(p, k, a, b);
+            f(p, k, lead, a, b);
         }
     }
 }
