@@ -676,6 +676,38 @@ impl<'a> PairView<'a> {
         self.split_loop(out, spills, batch_of(c, which), f);
     }
 
+    /// As `for_each_weighted_pair_split`, `f` given both radial functions of
+    /// `c`, `(l(r), g(r))`, at the pairs where either is not zero: a loop that
+    /// sums a Laplacian's terms and a gradient's (or a divergence's) at once,
+    /// each with the bits of its own loop where it skips the pairs whose own
+    /// coefficient is zero.
+    pub fn for_each_lap_grad_pair_split<T: Send, C: PairCoefficients + ?Sized>(
+        &self,
+        c: &C,
+        out: &mut [T],
+        spills: [&mut [T]; 2],
+        f: impl Fn(&Pair, (f64, f64), &mut T, &mut T) + Sync,
+    ) {
+        // A batch is at most BATCH pairs: `r` once, both functions at it.
+        let pre = |pairs: &[Pair], k: &mut [(f64, f64)]| {
+            let (mut r, mut l, mut g) = ([0.0; BATCH], [0.0; BATCH], [0.0; BATCH]);
+            let m = pairs.len();
+            for (r, p) in r.iter_mut().zip(pairs) {
+                *r = p.r();
+            }
+            c.lap_radial_batch(&r[..m], &mut l[..m]);
+            c.grad_radial_batch(&r[..m], &mut g[..m]);
+            for ((k, &l), &g) in k.iter_mut().zip(&l[..m]).zip(&g[..m]) {
+                *k = (l, g);
+            }
+        };
+        self.split_loop(out, spills, pre, move |p, (l, g), _, a, b| {
+            if l != 0.0 || g != 0.0 {
+                f(p, (l, g), a, b);
+            }
+        });
+    }
+
     /// As `for_each_pair`, leaving the spills uncombined (when there are
     /// strips the first as long as `out` and the second `wrap_len()` long,
     /// particle `i` at `wrap_index(i)`; both empty otherwise).
@@ -685,7 +717,7 @@ impl<'a> PairView<'a> {
         spills: [&mut [T]; 2],
         f: impl Fn(&Pair, &mut T, &mut T) + Sync,
     ) {
-        self.split_loop(out, spills, |_, _| {}, |p, _, _, a, b| f(p, a, b));
+        self.split_loop(out, spills, |_, _: &mut [()]| {}, |p, _, _, a, b| f(p, a, b));
     }
 
     /// As `for_each_pair_split`, for a loop that reads only the particles
@@ -697,30 +729,37 @@ impl<'a> PairView<'a> {
         spills: [&mut [T]; 2],
         f: impl Fn(u32, u32, &mut T, &mut T) + Sync,
     ) {
-        self.split_loop_as(false, out, spills, |_, _| {}, |p, _, _, a, b| f(p.i, p.j, a, b));
+        self.split_loop_as(
+            false,
+            out,
+            spills,
+            |_, _: &mut [()]| {},
+            |p, _, _, a, b| f(p.i, p.j, a, b),
+        );
     }
 
     /// The loop under every other: each strip's pairs in order, a batch of
     /// at most `BATCH` at a time, `pre` filling a number per pair of the
     /// batch, then `f` per pair (told whether the pair leads).
-    fn split_loop<T: Send>(
+    fn split_loop<T: Send, V: Copy + Default>(
         &self,
         out: &mut [T],
         spills: [&mut [T]; 2],
-        pre: impl Fn(&[Pair], &mut [f64]) + Sync,
-        f: impl Fn(&Pair, f64, bool, &mut T, &mut T) + Sync,
+        pre: impl Fn(&[Pair], &mut [V]) + Sync,
+        f: impl Fn(&Pair, V, bool, &mut T, &mut T) + Sync,
     ) {
         self.split_loop_as(true, out, spills, pre, f);
     }
 
-    /// `split_loop`, the pairs' `dx` zero unless `with_dx`.
-    fn split_loop_as<T: Send>(
+    /// `split_loop`, the pairs' `dx` zero unless `with_dx`; `V` is what
+    /// `pre` finds for each pair (one radial function, or two).
+    fn split_loop_as<T: Send, V: Copy + Default>(
         &self,
         with_dx: bool,
         out: &mut [T],
         spills: [&mut [T]; 2],
-        pre: impl Fn(&[Pair], &mut [f64]) + Sync,
-        f: impl Fn(&Pair, f64, bool, &mut T, &mut T) + Sync,
+        pre: impl Fn(&[Pair], &mut [V]) + Sync,
+        f: impl Fn(&Pair, V, bool, &mut T, &mut T) + Sync,
     ) {
         let len = out.len();
         let [next, wrap] = spills;
@@ -745,7 +784,7 @@ impl<'a> PairView<'a> {
             } else {
                 self.list.leads[k]
             };
-            let mut values = [0.0; BATCH];
+            let mut values = [V::default(); BATCH];
             let mut buf = [NO_PAIR; BATCH];
             for start in range.clone().step_by(BATCH) {
                 let batch = self
@@ -1023,6 +1062,75 @@ mod tests {
             for (a, b) in got.iter().zip(&explicit) {
                 assert_eq!(bits(a), bits(b), "{dim:?} {periodic:?}");
             }
+        }
+    }
+
+    /// One pass with both radial functions sums a Laplacian's terms and a
+    /// gradient's with the bits of each one's own loop (each skipping the
+    /// pairs whose own coefficient is zero), its spills combined in the
+    /// list's order; the Laplacian's support is the smaller, so that some
+    /// pairs carry only a gradient term.
+    #[test]
+    fn the_lap_grad_loop_sums_each_radial_with_the_bits_of_its_own_loop() {
+        use crate::kernels::Koshizuka;
+        use crate::operators::{MpsOperators, Normalisation};
+        for (dim, periodic, n, r) in [
+            (Dim::Two, [true, true, false], 20_000, 0.031),
+            (Dim::Two, [false, false, false], 500, 0.7), // one strip: the serial path
+            (Dim::Three, [false, false, false], 20_000, 0.08),
+        ] {
+            let (domain, x) = random_set(dim, periodic, n, 11);
+            let mut cells = CellList::new(&domain, r).unwrap();
+            let mut list = PairList::default();
+            cells.pair_list(&x, &mut list).unwrap();
+            let ops = MpsOperators::with_normalisation(
+                std::sync::Arc::new(Koshizuka),
+                dim,
+                r,
+                0.7 * r,
+                r / 3.1,
+                Normalisation::Lattice,
+            );
+            let view = list.all();
+            // Terms of very different sizes: any change of order changes the sums.
+            let term = |p: &Pair| p.r() * 10f64.powi((p.i % 29) as i32 - 14);
+            let own = |which: Radial| {
+                let mut out = vec![0.0; n];
+                view.for_each_weighted_pair((&ops, which), &mut out, adding(), |p, k, a, b| {
+                    *a += term(p) * k;
+                    *b -= term(p) * k;
+                });
+                out
+            };
+            let (lap, grad) = (own(Radial::Lap), own(Radial::Grad));
+            let parts = if view.strip_count() > 1 { n } else { 0 };
+            let wraps = if parts > 0 { view.wrap_len() } else { 0 };
+            let (mut mine, mut next, mut wrap) =
+                (vec![(0.0, 0.0); n], vec![(0.0, 0.0); parts], vec![(0.0, 0.0); wraps]);
+            view.for_each_lap_grad_pair_split(&ops, &mut mine, [&mut next, &mut wrap], |p, (l, g), a, b| {
+                if l != 0.0 {
+                    a.0 += term(p) * l;
+                    b.0 -= term(p) * l;
+                }
+                if g != 0.0 {
+                    a.1 += term(p) * g;
+                    b.1 -= term(p) * g;
+                }
+            });
+            let same = |a: f64, b: f64| a.to_bits() == b.to_bits();
+            for i in 0..n {
+                let (mut l, mut g) = mine[i];
+                for s in view.spilled(i, &next, &wrap) {
+                    l += s.0;
+                    g += s.1;
+                }
+                assert!(same(l, lap[i]) && same(g, grad[i]), "{dim:?}: particle {i}");
+            }
+            let only_grad = view
+                .iter()
+                .filter(|p| ops.lap_radial(p.r()) == 0.0 && ops.grad_radial(p.r()) != 0.0)
+                .count();
+            assert!(only_grad > 0, "{dim:?}: no pair outside the Laplacian's support");
         }
     }
 

@@ -64,8 +64,29 @@ pub fn add_gradient_terms<C: PairCoefficients + ?Sized>(
 
 /// `⟨∇·u⟩_i = Σ_j G_ij (u_j − u_i)·(x_j − x_i)`.
 pub fn divergence<C: PairCoefficients + ?Sized>(list: PairView<'_>, u: &[Vec3], c: &C, out: &mut [f64]) {
-    let term = |p: &Pair| (u[p.j as usize] - u[p.i as usize]).dot(&p.dx);
-    scatter::<C, f64, true>(list, c, Radial::Grad, term, out);
+    par_for_each(out, |_, o| *o = 0.0);
+    let s = Factors::of(c);
+    list.for_each_weighted_pair((c, Radial::Grad), out, adding(), |p, g, oi, oj| {
+        add_divergence_terms(p, g, u, &s, oi, oj);
+    });
+}
+
+/// Pair `p`'s terms of [`divergence`] at `g = g(r)`, added to `i`'s sum and
+/// `j`'s: for a loop that sums the divergence beside something else (the
+/// PPE's fill), with the same bits.
+#[inline]
+pub fn add_divergence_terms<C: PairCoefficients + ?Sized>(
+    p: &Pair,
+    g: f64,
+    u: &[Vec3],
+    s: &Factors<'_, C>,
+    oi: &mut f64,
+    oj: &mut f64,
+) {
+    let (i, j) = (p.i as usize, p.j as usize);
+    let t = (u[j] - u[i]).dot(&p.dx) * g;
+    *oi += t * s.get(j);
+    *oj += t * s.get(i);
 }
 
 /// `⟨∇²φ⟩_i = Σ_j L_ij (φ_j − φ_i)` (MPS: Koshizuka & Oka 1996; ISPH: Brookshaw 1985).

@@ -14,8 +14,8 @@ pub mod sph;
 
 pub use accuracy::{observed_order, operator_errors, sine_field, OperatorErrors};
 pub use apply::{
-    add_gradient_terms, add_pmin_term, cmps_gradient, directional_derivative, divergence, gradient, gradient_pmin,
-    laplacian, local_minimum, symmetric_gradient, vector_laplacian,
+    add_divergence_terms, add_gradient_terms, add_pmin_term, cmps_gradient, directional_derivative, divergence,
+    gradient, gradient_pmin, laplacian, local_minimum, symmetric_gradient, vector_laplacian,
 };
 pub use correction::{
     bounded_inverse, corrected_divergence, corrected_gradient, correction_matrices, invert_moments, moment_matrices,

@@ -24,7 +24,7 @@ pub mod viscous;
 
 pub use discretisation::Discretisation;
 pub use failure::Failure;
-pub use pressure::{PcHistory, PpeReport, PpeSystem, PressureSolver, ReusePolicy};
+pub use pressure::{PcHistory, PpeReport, PpeSource, PpeSystem, PressureSolver, ReusePolicy};
 pub use stages::WallPlane;
 
 use crate::geometry::{Domain, Vec3};
@@ -605,26 +605,19 @@ impl<'s> Projection<'s> {
         let ppairs = self.pairs.leading();
         let pc = &self.scene.pressure;
         let needs_div = matches!(pc.source, Source::Divergence | Source::Mixed);
-        // ∇·u* in the stages' scratch, zero where the source does not read it
-        // (and the renormalised divergence's tensors).
-        let nt = if needs_div && self.stages.correction { n } else { 0 };
-        let (tensor, [div]) = self.work.lend_two((nt, Matrix3::zeros()), ([n], 0.0));
-        if needs_div {
-            if self.stages.correction {
-                let (c, t) = (&self.corr, tensor);
-                operators::corrected_divergence(ppairs, &state.u, (self.disc.ops.as_ref(), self.domain.dim), c, t, div);
-                if self.stages.lsmps {
-                    let (r, a) = (&self.ls_rows, &mut self.ls_acc2);
-                    lsmps::lsmps_divergence(ppairs, &state.u, self.disc.ops.as_ref(), r, a, div);
-                }
-            } else {
-                operators::divergence(ppairs, &state.u, self.disc.ops.as_ref(), div);
-                mirror::Images::new(&self.images, &self.cells, &self.walls, self.l0, &state.x).add_divergence(
-                    &state.u,
-                    self.disc.ops.as_ref(),
-                    div,
-                );
+        // The plain ∇·u* is summed in the PPE's fill pass (`PpeSource::Divergence`:
+        // one pass over the pairs for both); the renormalised one (and LSMPS's)
+        // in passes of their own, here, into the source's array.
+        let fused = needs_div && !self.stages.correction;
+        if needs_div && self.stages.correction {
+            let (tensor, [div]) = self.work.lend_two((n, Matrix3::zeros()), ([n], 0.0));
+            let (c, t) = (&self.corr, tensor);
+            operators::corrected_divergence(ppairs, &state.u, (self.disc.ops.as_ref(), self.domain.dim), c, t, div);
+            if self.stages.lsmps {
+                let (r, a) = (&self.ls_rows, &mut self.ls_acc2);
+                lsmps::lsmps_divergence(ppairs, &state.u, self.disc.ops.as_ref(), r, a, div);
             }
+            self.source.copy_from_slice(div);
         }
         if matches!(pc.source, Source::Hs | Source::Ecs) {
             self.disc.density_rate(self.pairs.all(), &state.u, &mut self.rate);
@@ -638,14 +631,8 @@ impl<'s> Projection<'s> {
                 }
             }
         }
-        let fields = stages::SourceFields {
-            div_u: div,
-            ratio: &self.ratio,
-            ratio_prev: &self.ratio_prev,
-            rate: &self.rate,
-        };
-        stages::pressure_source(pc, rho, dt, &fields, &mut self.source);
-        if let (Some(tau), true) = (pc.density_relaxation_time, self.stages.density) {
+        let relaxation = pc.density_relaxation_time.filter(|_| self.stages.density);
+        if relaxation.is_some() {
             // Off the surface band: there `n* < n0` from the surface alone.
             let fs = &state.free_surface;
             self.near_surface.clear();
@@ -659,25 +646,11 @@ impl<'s> Projection<'s> {
                     *nj |= fs[p.i as usize];
                 },
             );
-            stages::relax_density(
-                rho,
-                dt,
-                tau,
-                (&state.kind, &self.near_surface),
-                &self.ratio,
-                &mut self.source,
-            );
         }
-        if !self.mirror_walls && pc.wall_rows == WallRows::Neumann {
-            // A wall particle's row, with its dummies', is the balance over the
-            // wall's own cells: no fluid there, no source. Its pressure is then
-            // the harmonic extension of the fluid's, a wall with ∂Π/∂n ≈ 0.
-            for (s, k) in self.source.iter_mut().zip(&state.kind) {
-                if *k != Kind::Fluid {
-                    *s = 0.0;
-                }
-            }
-        }
+        // A wall particle's row, with its dummies', is the balance over the
+        // wall's own cells: no fluid there, no source. Its pressure is then
+        // the harmonic extension of the fluid's, a wall with ∂Π/∂n ≈ 0.
+        let walls_without_source = !self.mirror_walls && pc.wall_rows == WallRows::Neumann;
         // Compressibility (Ikeda et al. 2001): ∇²P − (ρ α / Δt²) P = s, in Π:
         // ∇²Π − c Π = s + c ρ g·x.
         let mut diag = rho * pc.compressibility / (dt * dt);
@@ -691,18 +664,48 @@ impl<'s> Projection<'s> {
         self.pi.resize(n, 0.0);
         self.known.resize(n, 0.0);
         let (x, p) = (&state.x, &state.p);
-        (&mut self.known[..], &mut self.pi[..], &mut self.source[..n])
+        (&mut self.known[..], &mut self.pi[..])
             .into_par_iter()
             .with_min_len(MIN_PARTICLES_PER_TASK)
             .enumerate()
-            .for_each(|(i, (known, pi, source))| {
+            .for_each(|(i, (known, pi))| {
                 let hydro = rho * g.dot(&x[i]);
                 *known = -hydro;
                 *pi = p[i] - hydro;
-                if diag > 0.0 {
-                    *source += diag * hydro;
-                }
             });
+        // The source from ∇·u* (in `src` where the source reads it).
+        let fields = stages::SourceFields {
+            ratio: &self.ratio,
+            ratio_prev: &self.ratio_prev,
+            rate: &self.rate,
+        };
+        let (kind, near) = (&state.kind[..], &self.near_surface[..]);
+        let mut finish = |src: &mut [f64]| {
+            stages::pressure_source(pc, rho, dt, &fields, src);
+            if let Some(tau) = relaxation {
+                stages::relax_density(rho, dt, tau, (kind, near), fields.ratio, src);
+            }
+            if walls_without_source {
+                for (s, k) in src.iter_mut().zip(kind) {
+                    if *k != Kind::Fluid {
+                        *s = 0.0;
+                    }
+                }
+            }
+            if diag > 0.0 {
+                par_for_each(src, |i, s| *s += diag * (rho * g.dot(&x[i])));
+            }
+        };
+        let source = if fused {
+            PpeSource::Divergence {
+                u: &state.u,
+                out: &mut self.source,
+                finish: &mut finish,
+            }
+        } else {
+            finish(&mut self.source);
+            PpeSource::Given(&self.source)
+        };
         self.times.ppe_assembly += t.elapsed().as_secs_f64();
         let ppe = self.ppe.solve(
             PpeSystem {
@@ -710,7 +713,7 @@ impl<'s> Projection<'s> {
                 mirror: mirror::Images::new(&self.images, &self.cells, &self.walls, self.l0, &state.x),
                 unknown: &self.unknown,
                 known: &self.known,
-                source: &self.source,
+                source,
                 diag,
                 ids: &state.id,
                 halo,

@@ -12,7 +12,9 @@
 //! count stays near the one just after the last setup.
 
 use super::mirror::{Images, MirrorEntry};
-use crate::operators::{Factors, PairCoefficients};
+use crate::geometry::Vec3;
+use crate::neighbours::Pair;
+use crate::operators::{add_divergence_terms, Factors, PairCoefficients};
 use crate::pair_list::{as_atomic_f64, as_atomic_i32, PairView, Radial, MIN_PARTICLES_PER_TASK};
 use crate::parallel::Halo;
 use crate::petsc::{
@@ -27,19 +29,26 @@ use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
 /// In a row's recorded order: a slot that holds no entry.
 const NO_ENTRY: u8 = u8::MAX;
 
-/// A particle's row while the matrix is built: entries counted, the next
-/// slot, `Σ L_ij` plus the compressibility term, `Σ L_ij φ_j` over known
-/// neighbours, and whether it has one.
+/// A particle's row while the matrix is built: its entries counted, then
+/// its next slot; `Σ L_ij` plus the compressibility term, `Σ L_ij φ_j` over
+/// known neighbours, and whether it has one. 32 bytes, as before the
+/// divergence joined: the count and the slot share a word.
 #[derive(Clone, Copy, Debug, Default)]
 struct RowSums {
-    count: i32,
-    cursor: i32,
+    /// Entries counted; from the layout on, the next slot.
+    slot: i32,
     diag: f64,
     known: f64,
+    /// `⟨∇·u⟩_i`'s pair sums, where the source is made from it (`PpeSource::Divergence`).
+    div: f64,
     touches: bool,
     /// A pair joins this unknown to a known value (whatever its `L_ij`).
     mixed: bool,
 }
+
+// The row sums are lent for every particle and its spills: a word more
+// would be 16 bytes a particle at the step's peak.
+const _: () = assert!(std::mem::size_of::<RowSums>() == 32);
 
 /// When to rebuild the preconditioner.
 #[derive(Clone, Copy, Debug)]
@@ -116,8 +125,8 @@ pub struct PpeSystem<'a> {
     pub unknown: &'a [bool],
     /// `φ` of the particles without a row.
     pub known: &'a [f64],
-    /// `s_i`.
-    pub source: &'a [f64],
+    /// `s_i`, or how it is made.
+    pub source: PpeSource<'a>,
     /// The compressibility term `c ≥ 0` of `A = −∇²_h + c I`.
     pub diag: f64,
     /// The particles' ids (the preconditioner is kept while the rows are the same particles).
@@ -127,6 +136,23 @@ pub struct PpeSystem<'a> {
     pub halo: Option<&'a Halo<'a>>,
     /// Where the rows' sums are kept while the matrix is built.
     pub work: &'a mut Workspace,
+}
+
+/// The right-hand side `s_i` of a [`PpeSystem`].
+pub enum PpeSource<'a> {
+    /// Given.
+    Given(&'a [f64]),
+    /// Made from `⟨∇·u⟩_i = Σ_j G_ij (u_j − u_i)·(x_j − x_i)` over the
+    /// system's pairs and images: its pair terms are summed in the pass that
+    /// fills the matrix (one pass over the pairs where there were two), with
+    /// the bits of `operators::divergence` and `Images::add_divergence`, into
+    /// `out` (a value per particle); then `finish(out)` turns it into `s_i`
+    /// in place before the right-hand side is read.
+    Divergence {
+        u: &'a [Vec3],
+        out: &'a mut [f64],
+        finish: &'a mut (dyn FnMut(&mut [f64]) + 'a),
+    },
 }
 
 pub struct PressureSolver<'s> {
@@ -282,8 +308,8 @@ impl<'s> PressureSolver<'s> {
         pairs.for_each_key_split(mine, [next, wrap], |i, j, si: &mut RowSums, sj| {
             let (ri, rj) = (row_of[i as usize], row_of[j as usize]);
             if ri >= 0 && rj >= 0 {
-                si.count += 1;
-                sj.count += 1;
+                si.slot += 1;
+                sj.slot += 1;
             } else if ri >= 0 {
                 si.mixed = true;
             } else if rj >= 0 {
@@ -310,7 +336,7 @@ impl<'s> PressureSolver<'s> {
             .any(|e| own_row(e) && row_of[e.a as usize] < 0);
         mirror.by_row(mine, |e, s| {
             if own_row(e) && row_of[e.a as usize] >= 0 {
-                s.count += 1;
+                s.slot += 1;
             }
         });
         // Each owned row: the diagonal in its first slot, then the stretches of
@@ -325,8 +351,9 @@ impl<'s> PressureSolver<'s> {
             mine[i].diag = diag;
             let last = pairs.wrap_index(i).map(|w| &mut wrap[w]);
             for s in [Some(&mut mine[i]), next.get_mut(i), last].into_iter().flatten() {
-                s.cursor = acc;
-                acc += s.count;
+                let count = s.slot;
+                s.slot = acc;
+                acc += count;
             }
         }
         row_ptr.push(acc);
@@ -353,7 +380,7 @@ impl<'s> PressureSolver<'s> {
                 *at += 1;
             };
             let s = Factors::of(ops);
-            pairs.for_each_weighted_pair_split((ops, Radial::Lap), mine, [next, wrap], |p, l, si, sj| {
+            let fill = |p: &Pair, l: f64, si: &mut RowSums, sj: &mut RowSums| {
                 let (i, j) = (p.i as usize, p.j as usize);
                 let (ri, rj) = (row_of[i], row_of[j]);
                 if ri < 0 && rj < 0 {
@@ -363,7 +390,7 @@ impl<'s> PressureSolver<'s> {
                 if ri >= 0 && own(ri) {
                     si.diag += lij;
                     if rj >= 0 {
-                        put(&mut si.cursor, rj, -lij);
+                        put(&mut si.slot, rj, -lij);
                     } else {
                         si.known += lij * known[j];
                         si.touches = true;
@@ -372,13 +399,29 @@ impl<'s> PressureSolver<'s> {
                 if rj >= 0 && own(rj) {
                     sj.diag += lji;
                     if ri >= 0 {
-                        put(&mut sj.cursor, ri, -lji);
+                        put(&mut sj.slot, ri, -lji);
                     } else {
                         sj.known += lji * known[i];
                         sj.touches = true;
                     }
                 }
-            });
+            };
+            match &source {
+                PpeSource::Given(_) => {
+                    pairs.for_each_weighted_pair_split((ops, Radial::Lap), mine, [next, wrap], fill);
+                }
+                PpeSource::Divergence { u, .. } => {
+                    // Each sum skips the pairs whose own coefficient is zero, as its own loop does.
+                    pairs.for_each_lap_grad_pair_split(ops, mine, [next, wrap], |p, (l, g), si, sj| {
+                        if g != 0.0 {
+                            add_divergence_terms(p, g, u, &s, &mut si.div, &mut sj.div);
+                        }
+                        if l != 0.0 {
+                            fill(p, l, si, sj);
+                        }
+                    });
+                }
+            }
             mirror.by_row_seen(mine, |e, seen, s| {
                 let l = ops.lap_radial(seen.r);
                 if !own_row(e) || l == 0.0 {
@@ -388,7 +431,7 @@ impl<'s> PressureSolver<'s> {
                 let (ra, lia) = (row_of[a], l * ops.factor(a));
                 s.diag += lia;
                 if ra >= 0 {
-                    put(&mut s.cursor, ra, -lia);
+                    put(&mut s.slot, ra, -lia);
                 } else {
                     s.known += lia * known[a];
                     s.touches = true;
@@ -408,6 +451,25 @@ impl<'s> PressureSolver<'s> {
                 s.touches |= o.touches;
             }
             s
+        };
+        let source: &[f64] = match source {
+            PpeSource::Given(s) => s,
+            PpeSource::Divergence { u, out, finish } => {
+                // Each particle's parts summed in the order of the divergence's own loop.
+                out.par_iter_mut()
+                    .enumerate()
+                    .with_min_len(MIN_PARTICLES_PER_TASK)
+                    .for_each(|(i, o)| {
+                        let mut d = mine[i].div;
+                        for part in pairs.spilled(i, next, wrap) {
+                            d += part.div;
+                        }
+                        *o = d;
+                    });
+                mirror.add_divergence(u, ops, out);
+                finish(out);
+                out
+            }
         };
         // The right-hand side and the guess straight into PETSc's vectors,
         // the diagonal into its slot (with its column, the row's own).

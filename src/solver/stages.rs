@@ -9,11 +9,10 @@ use crate::pair_list::{par_for_each, PairView, Radial};
 use crate::particles::Kind;
 use crate::scene::{Pressure, Source};
 
-/// What the PPE sources read, per particle: `⟨∇·u*⟩`, `n*/n0`, `n^n/n0` (the
-/// last step's) and `(1/n0) Dn*/Dt`; the sources that do not need a field
-/// get an empty slice for it.
+/// What the PPE sources read, per particle, beside `⟨∇·u*⟩`: `n*/n0`,
+/// `n^n/n0` (the last step's) and `(1/n0) Dn*/Dt`; the sources that do not
+/// need a field get an empty slice for it.
 pub struct SourceFields<'a> {
-    pub div_u: &'a [f64],
     pub ratio: &'a [f64],
     pub ratio_prev: &'a [f64],
     pub rate: &'a [f64],
@@ -26,15 +25,19 @@ pub struct SourceFields<'a> {
 /// - HS: `−(ρ/Δt)(1/n0) Dn*/Dt` (Khayyer & Gotoh 2009);
 /// - ECS: HS `× (1 + |n* − n0|/n0) − (ρ/Δt²)|Δt Dn/Dt/n0| (n* − n0)/n0` (Khayyer & Gotoh 2011);
 /// - Kondo & Koshizuka (2011): `−(ρ/Δt²)[(n* − n^n)/n0 + γ (n* − n0)/n0]`.
+///
+/// In place: `out` holds `⟨∇·u*⟩_i` on entry where the source reads it (the
+/// PPE's fill pass sums it there, `PpeSource::Divergence`).
 pub fn pressure_source(pc: &Pressure, rho: f64, dt: f64, f: &SourceFields, out: &mut [f64]) {
     let (relaxation, mixed_weight) = (pc.relaxation, pc.mixed_weight);
     let a = rho / dt;
     let b = rho / (dt * dt);
     for (i, o) in out.iter_mut().enumerate() {
+        let div_u = *o;
         *o = match pc.source {
-            Source::Divergence => a * f.div_u[i],
+            Source::Divergence => a * div_u,
             Source::Density => -relaxation * b * (f.ratio[i] - 1.0),
-            Source::Mixed => (1.0 - mixed_weight) * a * f.div_u[i] - mixed_weight * b * (f.ratio[i] - 1.0),
+            Source::Mixed => (1.0 - mixed_weight) * a * div_u - mixed_weight * b * (f.ratio[i] - 1.0),
             Source::Hs => -a * f.rate[i],
             Source::Ecs => {
                 let (err, rate) = (f.ratio[i] - 1.0, f.rate[i]);
