@@ -25,23 +25,46 @@ fn scatter<C, T, const SYMMETRIC: bool>(
     par_for_each(out, |_, o| *o = T::default());
     let s = Factors::of(c);
     list.for_each_weighted_pair((c, which), out, adding(), |p, k, oi, oj| {
-        let t = term(p) * k;
-        *oi += t * s.get(p.j as usize);
-        if SYMMETRIC {
-            *oj += t * s.get(p.i as usize);
-        } else {
-            *oj -= t * s.get(p.i as usize);
-        }
+        add_pair_term::<C, T, SYMMETRIC>(p, term(p) * k, &s, oi, oj);
     });
+}
+
+/// `t s_j` added to `out_i`, and `t s_i` to `out_j` (`−t s_i` for an
+/// antisymmetric term): a pair's share of every operator here.
+#[inline]
+fn add_pair_term<C, T, const SYMMETRIC: bool>(p: &Pair, t: T, s: &Factors<'_, C>, oi: &mut T, oj: &mut T)
+where
+    C: PairCoefficients + ?Sized,
+    T: Copy + std::ops::AddAssign + std::ops::SubAssign + std::ops::Mul<f64, Output = T>,
+{
+    *oi += t * s.get(p.j as usize);
+    if SYMMETRIC {
+        *oj += t * s.get(p.i as usize);
+    } else {
+        *oj -= t * s.get(p.i as usize);
+    }
 }
 
 /// `⟨∇φ⟩_i = Σ_j G_ij (φ_j − φ_i)(x_j − x_i)` (Koshizuka & Oka 1996; docs/MATH.md).
 pub fn gradient<C: PairCoefficients + ?Sized>(list: PairView<'_>, phi: &[f64], c: &C, out: &mut [Vec3]) {
-    par_for_each(out, |_, o| *o = Vec3::zeros());
+    sum_gradient_terms(list, c, out, |p, g, s, oi, oj| add_gradient_terms(p, g, phi, s, oi, oj));
+}
+
+/// `out` zeroed, then `terms(pair, g(r), factors, out_i, out_j)` for every
+/// pair where `g ≠ 0`: the loop of the first-order operators whose pair
+/// terms also serve a loop that sums them beside something else.
+fn sum_gradient_terms<C, T>(
+    list: PairView<'_>,
+    c: &C,
+    out: &mut [T],
+    terms: impl Fn(&Pair, f64, &Factors<'_, C>, &mut T, &mut T) + Sync,
+) where
+    C: PairCoefficients + ?Sized,
+    T: Copy + Default + Send + Sync + std::ops::AddAssign,
+{
+    par_for_each(out, |_, o| *o = T::default());
     let s = Factors::of(c);
-    list.for_each_weighted_pair((c, Radial::Grad), out, adding(), |p, g, oi, oj| {
-        add_gradient_terms(p, g, phi, &s, oi, oj);
-    });
+    list.for_each_weighted_pair((c, Radial::Grad), out, adding(), |p, g, oi, oj| terms(p, g, &s, oi, oj));
 }
 
 /// Pair `p`'s terms of [`gradient`] at `g = g(r)`, added to `i`'s sum and
@@ -57,18 +80,12 @@ pub fn add_gradient_terms<C: PairCoefficients + ?Sized>(
     oj: &mut Vec3,
 ) {
     let (i, j) = (p.i as usize, p.j as usize);
-    let t = p.dx * (phi[j] - phi[i]) * g;
-    *oi += t * s.get(j);
-    *oj += t * s.get(i);
+    add_pair_term::<C, Vec3, true>(p, p.dx * (phi[j] - phi[i]) * g, s, oi, oj);
 }
 
 /// `⟨∇·u⟩_i = Σ_j G_ij (u_j − u_i)·(x_j − x_i)`.
 pub fn divergence<C: PairCoefficients + ?Sized>(list: PairView<'_>, u: &[Vec3], c: &C, out: &mut [f64]) {
-    par_for_each(out, |_, o| *o = 0.0);
-    let s = Factors::of(c);
-    list.for_each_weighted_pair((c, Radial::Grad), out, adding(), |p, g, oi, oj| {
-        add_divergence_terms(p, g, u, &s, oi, oj);
-    });
+    sum_gradient_terms(list, c, out, |p, g, s, oi, oj| add_divergence_terms(p, g, u, s, oi, oj));
 }
 
 /// Pair `p`'s terms of [`divergence`] at `g = g(r)`, added to `i`'s sum and
@@ -84,9 +101,7 @@ pub fn add_divergence_terms<C: PairCoefficients + ?Sized>(
     oj: &mut f64,
 ) {
     let (i, j) = (p.i as usize, p.j as usize);
-    let t = (u[j] - u[i]).dot(&p.dx) * g;
-    *oi += t * s.get(j);
-    *oj += t * s.get(i);
+    add_pair_term::<C, f64, true>(p, (u[j] - u[i]).dot(&p.dx) * g, s, oi, oj);
 }
 
 /// `⟨∇²φ⟩_i = Σ_j L_ij (φ_j − φ_i)` (MPS: Koshizuka & Oka 1996; ISPH: Brookshaw 1985).
