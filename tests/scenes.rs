@@ -433,6 +433,33 @@ fn the_density_relaxation_keeps_the_tank_at_rest_exact() {
     tank_is_exact_up_to_the_surface_offset(&s);
 }
 
+/// A spacing that does not divide the tank (0.4 m / 0.0045 m = 88.9, and
+/// 44 rows for a 0.2 m depth) still puts the mirror walls one spacing beyond
+/// the outermost sites: at rest the scheme is exact to the solver's
+/// tolerance (1e-10 here), the bottom error the surface offset of the rows
+/// there are, `(H − 44 l0 + l0/2)/H`. With the plane half a spacing beyond
+/// the face instead, 0.67 l0 from the last column, the noise was 2e-4 of ρgH.
+#[test]
+fn a_tank_whose_width_is_no_whole_number_of_spacings_stays_at_rest() {
+    let (l0, h): (f64, f64) = (0.0045, 0.2);
+    let (s, _) = run_scene(
+        "tank_between_sites",
+        "hydrostatic",
+        &["--spacing", "0.0045", "--end", "0.5"],
+        &["-ksp_rtol", "1e-10"],
+    );
+    let rows = (h / l0 - 0.5).floor() + 1.0;
+    let offset = (h - rows * l0 + 0.5 * l0) / h;
+    let e = metric(&s, "mean_bottom_pressure_error");
+    assert!(
+        (e - offset).abs() < 1e-8,
+        "bottom pressure error {e}, expected {offset}"
+    );
+    let noise = metric(&s, "pressure_noise");
+    assert!(noise < 1e-8, "pressure noise {noise} of ρgH in a tank at rest");
+    assert!(metric(&s, "pressure_gradient_error") < 1e-8, "{s}");
+}
+
 /// `--source density` or `mixed` on a shipped free-surface scene runs that
 /// source alone: the scene's relaxation, the divergence source's density
 /// term, is dropped with it (the scene file would be refused with both).

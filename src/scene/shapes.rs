@@ -381,25 +381,39 @@ impl Geometry {
         Some(o)
     }
 
-    /// The container's wall planes (mirror walls), in face order.
+    /// The container's wall planes (mirror walls), in face order: each
+    /// through the centres of the first lattice sites beyond its face, where
+    /// the first layer of wall particles would be, one spacing from the
+    /// fluid's outermost sites. A face on the lattice (its distance from the
+    /// anchor a whole number of spacings, as in every shipped scene) has it
+    /// half a spacing out; a face between sites has it at that site, not
+    /// half a spacing out, which would leave the fluid's last layer closer
+    /// to its images than to its other neighbours (a tank at rest sloshed).
     pub fn planes(&self) -> Vec<WallPlane> {
-        let half = 0.5 * self.l0;
+        let (half, l0) = (0.5 * self.l0, self.l0);
         let mut planes = Vec::new();
         if let Some((lo, hi, walled)) = &self.container {
             for axis in 0..self.d {
+                // Site indices as `sites` finds them: the first and last inside.
+                let a = self.anchor[axis];
+                let first = ((lo[axis] - a) / l0 - 0.5 - 1e-9).ceil();
+                let last = ((hi[axis] - a) / l0 - 0.5 + 1e-9).floor();
+                let on_lattice = |face: f64, site: f64| ((face - a) / l0 - site).abs() < 1e-6;
                 if walled[2 * axis] {
-                    planes.push(WallPlane {
-                        axis,
-                        at: lo[axis] - half,
-                        inside: 1.0,
-                    });
+                    let at = if on_lattice(lo[axis], first) {
+                        lo[axis] - half
+                    } else {
+                        a + (first - 0.5) * l0
+                    };
+                    planes.push(WallPlane { axis, at, inside: 1.0 });
                 }
                 if walled[2 * axis + 1] {
-                    planes.push(WallPlane {
-                        axis,
-                        at: hi[axis] + half,
-                        inside: -1.0,
-                    });
+                    let at = if on_lattice(hi[axis], last + 1.0) {
+                        hi[axis] + half
+                    } else {
+                        a + (last + 1.5) * l0
+                    };
+                    planes.push(WallPlane { axis, at, inside: -1.0 });
                 }
             }
         }
@@ -691,6 +705,33 @@ mod tests {
         let (key, why) = g.check().unwrap_err();
         assert_eq!(key, "case.fluid[1]");
         assert!(why.contains("outside the container"), "{why}");
+    }
+
+    /// A mirror plane lies where the first layer of wall particles would: one
+    /// spacing beyond the fluid's outermost sites, on the lattice or not.
+    #[test]
+    fn mirror_planes_sit_one_spacing_beyond_the_outermost_sites() {
+        let l0 = 0.1;
+        for (w, last_site) in [(1.0, 0.95), (1.04, 0.95), (0.97, 0.95), (1.06, 1.05)] {
+            let mut g = geometry(2, l0, vec![bx(&[0.0, 0.0], &[w, 0.5], false)]);
+            g.container = Some((
+                Vec3::zeros(),
+                Vec3::new(w, 1.0, 0.0),
+                [true, true, true, false, false, false],
+            ));
+            let mut right = f64::MIN;
+            g.fill(|k, x| {
+                if k == Kind::Fluid {
+                    right = right.max(x.x);
+                }
+            });
+            assert!((right - last_site).abs() < 1e-12, "width {w}: outermost site {right}");
+            let planes = g.planes();
+            let at =
+                |axis: usize, inside: f64| planes.iter().find(|p| p.axis == axis && p.inside == inside).unwrap().at;
+            assert!((at(0, -1.0) - (last_site + l0)).abs() < 1e-12, "width {w}: {planes:?}");
+            assert!((at(0, 1.0) + 0.5 * l0).abs() < 1e-12 && (at(1, 1.0) + 0.5 * l0).abs() < 1e-12);
+        }
     }
 
     #[test]
