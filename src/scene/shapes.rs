@@ -342,9 +342,7 @@ impl Geometry {
             if k >= self.d {
                 return (0, 0);
             }
-            let a = ((lo[k] - self.anchor[k]) / l0 - 0.5 - 1e-9).ceil() as i64;
-            let b = ((hi[k] - self.anchor[k]) / l0 - 0.5 + 1e-9).floor() as i64;
-            (a, b)
+            self.site_range(lo[k], hi[k], k)
         };
         let (rx, ry, rz) = (range(0), range(1), range(2));
         let at = |k: usize, i: i64| {
@@ -361,6 +359,15 @@ impl Geometry {
                 }
             }
         }
+    }
+
+    /// The first and last index `i` along axis `k` of the sites whose centre,
+    /// `anchor + (i + 1/2) l0`, lies in `[lo, hi]`.
+    fn site_range(&self, lo: f64, hi: f64, k: usize) -> (i64, i64) {
+        let (a, l0) = (self.anchor[k], self.l0);
+        let first = ((lo - a) / l0 - 0.5 - 1e-9).ceil() as i64;
+        let last = ((hi - a) / l0 - 0.5 + 1e-9).floor() as i64;
+        (first, last)
     }
 
     /// The L∞ distance of `x` outside the container's inside box, over the
@@ -394,10 +401,10 @@ impl Geometry {
         let mut planes = Vec::new();
         if let Some((lo, hi, walled)) = &self.container {
             for axis in 0..self.d {
-                // Site indices as `sites` finds them: the first and last inside.
+                // The first and last sites inside, as `sites` finds them.
                 let a = self.anchor[axis];
-                let first = ((lo[axis] - a) / l0 - 0.5 - 1e-9).ceil();
-                let last = ((hi[axis] - a) / l0 - 0.5 + 1e-9).floor();
+                let (first, last) = self.site_range(lo[axis], hi[axis], axis);
+                let (first, last) = (first as f64, last as f64);
                 let on_lattice = |face: f64, site: f64| ((face - a) / l0 - site).abs() < 1e-6;
                 if walled[2 * axis] {
                     let at = if on_lattice(lo[axis], first) {

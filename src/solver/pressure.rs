@@ -448,6 +448,7 @@ impl<'s> PressureSolver<'s> {
             for o in pairs.spilled(i, next, wrap) {
                 s.diag += o.diag;
                 s.known += o.known;
+                s.div += o.div;
                 s.touches |= o.touches;
             }
             s
@@ -459,13 +460,7 @@ impl<'s> PressureSolver<'s> {
                 out.par_iter_mut()
                     .enumerate()
                     .with_min_len(MIN_PARTICLES_PER_TASK)
-                    .for_each(|(i, o)| {
-                        let mut d = mine[i].div;
-                        for part in pairs.spilled(i, next, wrap) {
-                            d += part.div;
-                        }
-                        *o = d;
-                    });
+                    .for_each(|(i, o)| *o = whole(i).div);
                 mirror.add_divergence(u, ops, out);
                 finish(out);
                 out
