@@ -59,26 +59,30 @@ fn the_built_in_dam_break_runs_to_its_end_with_mps_and_isph() {
             "{m}: stopped early: {s}"
         );
         // It reached the far wall (T ≈ 3.1 of 10.4), ran up it and fell back;
-        // the residual height follows Table 6 to its last point (τ = 7.4), within 15 %.
-        assert!(metric(&s, "height_rms_error") < 0.15, "{m}: {s}");
+        // the residual height follows Table 6 to its last point (τ = 7.4):
+        // README at a/20 6.6 %, 4.8–8.6 % over jittered starts (after the
+        // impact it is a matter of round-off), within a quarter of the top.
+        assert!(metric(&s, "height_rms_error") < 1.25 * 0.086, "{m}: {s}");
         assert!(
             s["metrics"]["height_points_compared"].as_u64().unwrap() >= 16,
             "{m}: {s}"
         );
         let impact = metric(&s, "impact_T");
         assert!(impact > 2.5 && impact < 3.6, "{m}: impact at T = {impact}");
-        // README at a/20: within 15 % of Martin & Moyce over every Table 2 point
-        // until the wall, within 6 % of Koshizuka & Oka's own MPS front.
-        assert!(metric(&s, "front_rms_error") < 0.15, "{m}: {s}");
-        assert!(metric(&s, "front_rms_error_vs_ko1996_mps") < 0.06, "{m}: {s}");
+        // README at a/20: 9.0 % from Martin & Moyce over every Table 2 point
+        // until the wall, 4.1 % from Koshizuka & Oka's own MPS front; each
+        // within a quarter of its figure.
+        assert!(metric(&s, "front_rms_error") < 1.25 * 0.090, "{m}: {s}");
+        assert!(metric(&s, "front_rms_error_vs_ko1996_mps") < 1.25 * 0.041, "{m}: {s}");
         // Points beyond T = 2.5 count: Table 2 has 9 points up to T = 2.5.
         assert!(
             s["metrics"]["front_points_compared"].as_u64().unwrap() >= 12,
             "{m}: {s}"
         );
-        // No fluid particle faster than 2√(2gH) before the impact (H = 0.292 m: 4.79 m/s).
+        // No fluid particle faster than the shallow-water front, 2√(gH)
+        // (Ritter 1892; H = 0.292 m: 3.38 m/s), before the impact.
         assert!(
-            metric(&s, "max_speed_before_impact") < 2.0 * (2.0 * 9.81 * 0.292f64).sqrt(),
+            metric(&s, "max_speed_before_impact") < 2.0 * (9.81 * 0.292f64).sqrt(),
             "{m}: {s}"
         );
     }
@@ -109,13 +113,19 @@ fn three_perturbed_starts_finish_and_their_fronts_agree() {
         assert_eq!(read_json(&out.join("summary.json"))["status"], "finished");
         fronts.push(front_series(&out));
     }
-    // Fronts agree within 2 % of a at every step the three share (Z = x/a).
+    // Fronts agree until the impact within a tenth of a spacing (l0 = a/20:
+    // 5e-3 a) at every step the three share (Z = x/a): round-off does not
+    // move the discrete front by a particle (README: 3.9e-6 a measured).
     for k in 1..3 {
         let (a, b) = (&fronts[0], &fronts[k]);
         let n = a.len().min(b.len());
         assert!(n > 100, "{n} common samples");
         let worst = (0..n).map(|i| (a[i].1 - b[i].1).abs()).fold(0.0, f64::max);
-        assert!(worst <= 0.02, "seed 1 and seed {}: fronts differ by {worst} a", k + 1);
+        assert!(
+            worst <= 0.1 / 20.0,
+            "seed 1 and seed {}: fronts differ by {worst} a",
+            k + 1
+        );
     }
 }
 

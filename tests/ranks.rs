@@ -592,7 +592,11 @@ fn a_failure_on_one_rank_stops_every_rank_with_one_message() {
         let last = read_vtu(&dir.join(&pvd.entries().last().unwrap().1)).unwrap();
         assert_eq!(last.step, 2, "the last frame is the last good state");
         assert!(last.particles.p.iter().all(|p| p.is_finite()));
-        assert_eq!(last.particles.len(), 1584, "every particle in the last good frame");
+        assert_eq!(
+            Some(last.particles.len() as u64),
+            s["particles"].as_u64(),
+            "every particle in the last good frame"
+        );
     }
 }
 
@@ -749,9 +753,12 @@ fn a_floating_group_across_ranks_is_pinned_as_on_one() {
         .unwrap();
     let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
     let col = head.iter().position(|c| *c == "ppe_floating").unwrap();
+    // The cavity's 10 × 10 water and the ring of wall particles around it
+    // (wall particles have rows; the dummies beyond them do not).
+    let group = (0.1f64 / 0.01 + 2.0).powi(2);
     for l in csv.lines().skip(1) {
         let pinned: f64 = l.split(',').nth(col).unwrap().parse().unwrap();
-        assert_eq!(pinned, 144.0, "rows pinned: {l}");
+        assert_eq!(pinned, group, "rows pinned: {l}");
     }
 }
 

@@ -182,9 +182,19 @@ fn a_scene_too_big_for_the_machine_is_refused_before_it_starts() {
     let out = dir.join("run");
     let (ok, _, err) = run(mpsph().args(["run", "--spacing", "0.00001", "--out"]).arg(&out));
     assert!(!ok, "a 4e8-particle run started");
+    assert!(err.contains("MB available") && err.contains("--allow-large"), "{err}");
+    // The count named: the column's a × 2a of fluid (a = 0.146 m) at 1e-5 m,
+    // and the walls, a thin shell at this spacing (under 1 % more).
+    let fluid = (0.146f64 / 1e-5).round() * (0.292f64 / 1e-5).round();
+    let named: f64 = err
+        .split(" particles")
+        .next()
+        .and_then(|head| head.rsplit(|c: char| !c.is_ascii_digit()).next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no particle count named: {err}"));
     assert!(
-        err.contains("426873632 particles") && err.contains("MB available") && err.contains("--allow-large"),
-        "{err}"
+        named >= fluid && named < 1.01 * fluid,
+        "{named} particles named, {fluid} of them fluid: {err}"
     );
     assert!(!out.exists(), "the refused run wrote its output folder");
 }

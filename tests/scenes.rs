@@ -65,9 +65,9 @@ fn hydrostatic_bottom_pressure_is_exact_up_to_the_surface_offset() {
 
 /// The README: with the renormalised gradient (Randles & Libersky 1996) the
 /// Taylor–Green error converges, 1.8 % at 50 × 50 and 0.75 % at 80 × 80 (t = 0.5 s),
-/// where the plain operators stall near 1.1 %. Each within a factor 2 of its
-/// figure, and the finer one at least 1.5 times better (the figures' ratio is 2.4,
-/// first order alone gives 1.6).
+/// where the plain operators stall near 1.2 %. Each within a quarter of its
+/// figure, and the finer one at least 1.6^1.5 ≈ 2.0 times better: faster than
+/// first order (1.6; the figures' ratio is 2.4, order 1.9).
 #[test]
 fn renormalised_taylor_green_converges_as_the_readme_says() {
     let file = shipped_scene_with(
@@ -88,24 +88,25 @@ fn renormalised_taylor_green_converges_as_the_readme_says() {
         assert_eq!(s["fluid_particles"], n * n);
         let e = metric(&s, "l1_speed_error");
         assert!(
-            e < 2.0 * claim,
+            e < 1.25 * claim,
             "renormalised Taylor–Green at {n}²: L1 {e}, README {claim}"
         );
         err.push(e);
     }
-    assert!(err[0] > 1.5 * err[1], "no convergence from 50² to 80²: {err:?}");
+    assert!(
+        err[0] > 1.6f64.powf(1.5) * err[1],
+        "less than order 1.5 from 50² to 80²: {err:?}"
+    );
 }
 
 #[test]
 fn taylor_green_l1_error_near_the_readme_figure_at_one_second() {
     let (s, _) = run_scene("taylor_green", "taylor_green", &["--end", "1.0"], &[]);
     assert_eq!(s["fluid_particles"], 2500, "the scene is 50 × 50");
-    // The README's figure is 1.1 %: within a factor 2 of it.
+    // The README's figure is 1.2 % (1.06–1.22 % with the solve's tolerance
+    // and stopping test): within a quarter of it.
     let e = metric(&s, "l1_speed_error");
-    assert!(
-        e < 0.022,
-        "Taylor–Green L1 error {e} ≥ 2.2 % (twice the README's 1.1 %) at t = 1 s"
-    );
+    assert!(e < 1.25 * 0.012, "Taylor–Green L1 error {e} at t = 1 s: README 1.2 %");
     // A periodic box without walls or free surface computes neither.
     assert_eq!(
         s["stages_run"]["free_surface"], 0,
@@ -199,10 +200,10 @@ fn dam_break_front_follows_the_experiment_to_the_far_wall() {
 fn poiseuille_centreline_near_the_readme_figure() {
     let (s, _) = run_scene("poiseuille", "poiseuille", &["--end", "1.0"], &[]);
     let e = metric(&s, "centreline_velocity_error");
-    // The README's figure is 1.4 %: within a factor 2 of it.
+    // The README's figure is 1.4 %: within a quarter of it.
     assert!(
-        e < 0.028,
-        "centre-line velocity error {e} ≥ 2.8 % of the series solution"
+        e < 1.25 * 0.014,
+        "centre-line velocity error {e} of the series solution: README 1.4 %"
     );
     assert_eq!(
         s["stages_run"]["free_surface"], 0,
@@ -308,9 +309,12 @@ fn isph_twin_matches_mps_on_the_dam_break() {
     assert!(dp <= 3e-9 * p_max, "pressures differ by {dp} Pa (max {p_max})");
 }
 
-/// Every shipped scene runs with MPS and with ISPH and prints its metric and run time.
+/// Each of the five built-in cases runs with MPS and with ISPH and prints
+/// its metric and run time (the scenes of shapes and the 3D tank run in
+/// `tests/shapes.rs`, Lobovský's in the stress suite; every shipped scene
+/// file is parsed in `tests/scene_files.rs`).
 #[test]
-fn every_scene_runs_with_mps_and_isph() {
+fn every_built_in_case_runs_with_mps_and_isph() {
     for name in ["hydrostatic", "dam_break", "taylor_green", "poiseuille", "closed_tank"] {
         for m in ["mps", "isph"] {
             let dir = scratch(&format!("all_{name}_{m}"));
@@ -326,11 +330,11 @@ fn every_scene_runs_with_mps_and_isph() {
     }
 }
 
-/// `--method isph` on every shipped scene, at the README's ISPH figures
-/// (scenes table): each within a factor 2 of its figure, or at the solver's
+/// `--method isph` on each built-in case, at the README's ISPH figures
+/// (scenes table): each within a quarter of its figure, or at the solver's
 /// tolerance where the scheme is exact.
 #[test]
-fn isph_on_every_scene_near_the_readme_figures() {
+fn isph_on_every_built_in_case_near_the_readme_figures() {
     let isph = |scene: &str, args: &[&str]| {
         let mut a = vec!["--method", "isph"];
         a.extend_from_slice(args);
@@ -340,10 +344,10 @@ fn isph_on_every_scene_near_the_readme_figures() {
     };
     let s = isph("taylor_green", &["--end", "1.0"]);
     let e = metric(&s, "l1_speed_error");
-    assert!(e < 0.036, "ISPH Taylor–Green L1 {e}: README 1.8 %");
+    assert!(e < 1.25 * 0.018, "ISPH Taylor–Green L1 {e}: README 1.8 %");
     let s = isph("poiseuille", &["--end", "1.0"]);
     let e = metric(&s, "centreline_velocity_error");
-    assert!(e < 0.072, "ISPH Poiseuille centre-line error {e}: README 3.6 %");
+    assert!(e < 1.25 * 0.036, "ISPH Poiseuille centre-line error {e}: README 3.6 %");
     let s = isph("closed_tank", &[]);
     for k in ["pressure_gradient_error", "mean_pressure_drift"] {
         assert!(metric(&s, k) < 1e-6, "ISPH closed tank {k}: {}", metric(&s, k));
@@ -463,16 +467,28 @@ fn a_tank_whose_width_is_no_whole_number_of_spacings_stays_at_rest() {
 /// `--source density` or `mixed` on a shipped free-surface scene runs that
 /// source alone: the scene's relaxation, the divergence source's density
 /// term, is dropped with it (the scene file would be refused with both).
+/// The run is, to the bit, that of the scene without its relaxation.
 #[test]
 fn a_source_override_drops_the_divergence_sources_relaxation() {
+    let bare = shipped_scene_without("dam_break", "density_relaxation_time", "source_override_bare_scene");
+    let last_frame = |dir: &Path| {
+        let pvd = mpsph::output::Pvd::read(&dir.join("frames.pvd")).unwrap();
+        std::fs::read(dir.join(&pvd.entries().last().unwrap().1)).unwrap()
+    };
     for src in ["density", "mixed"] {
-        let (s, _) = run_scene(
-            &format!("source_override_{src}"),
-            "dam_break",
-            &["--source", src, "--spacing", "0.0146", "--max-steps", "3"],
+        let args = ["--source", src, "--spacing", "0.0146", "--max-steps", "3"];
+        let (s, shipped) = run_scene(&format!("source_override_{src}"), "dam_break", &args, &[]);
+        assert_eq!(s["steps"], 3, "{src}");
+        let (_, without) = run_scene(
+            &format!("source_override_{src}_bare"),
+            bare.to_str().unwrap(),
+            &args,
             &[],
         );
-        assert_eq!(s["steps"], 3, "{src}");
+        assert!(
+            last_frame(&shipped) == last_frame(&without),
+            "--source {src}: not the run of the scene without its relaxation"
+        );
     }
 }
 

@@ -44,7 +44,8 @@ fn number(s: &serde_json::Value, key: &str) -> f64 {
 /// for the forces' evaluation at the predicted positions and the free
 /// surface's truncated support, both O(l0²) at a fixed Courant number. The
 /// relative drift must fall by at least 2^1.5 from R/10 to R/20 (order 2
-/// nominal; measured 3.6) and stay below 10⁻³.
+/// nominal; measured 3.6) and stay within a quarter of the README's 6.4e-5
+/// at R/20.
 #[test]
 fn a_rotating_disc_keeps_its_angular_momentum_at_second_order() {
     let scene = case("shapes/rotating_disc.toml");
@@ -55,7 +56,7 @@ fn a_rotating_disc_keeps_its_angular_momentum_at_second_order() {
         ((b - a) / a).abs()
     };
     let (coarse, fine) = (drift(0.05), drift(0.025));
-    assert!(fine < 1e-3, "drift at R/20: {fine}");
+    assert!(fine < 1.25 * 6.4e-5, "drift at R/20: {fine}, README 6.4e-5");
     assert!(
         coarse / fine >= 2f64.powf(1.5),
         "angular momentum drift {coarse} at R/10, {fine} at R/20: less than order 1.5"
@@ -66,29 +67,44 @@ fn a_rotating_disc_keeps_its_angular_momentum_at_second_order() {
 /// for an affine velocity) what is lost comes from the free surface, where
 /// P = 0 is imposed at the particles' centres, l0/2 inside the surface: a
 /// first-order error. The moment volume's change must fall by at least
-/// 2^0.7 from R/10 to R/20 and stay within 1 % (measured 0.92 %, 0.50 %).
+/// 2^0.7 from R/10 to R/20 and stay within a quarter of the README's 0.50 %
+/// at R/20 (0.92 % at R/10).
 #[test]
 fn a_strained_drop_keeps_its_area_at_first_order() {
     let scene = case("shapes/elliptical_drop.toml");
     let change = |l0: f64| number(&summary("strain", &scene, l0), "moment_volume_change").abs();
     let (coarse, fine) = (change(0.05), change(0.025));
-    assert!(fine < 0.01, "area change at R/20: {fine}");
+    assert!(fine < 1.25 * 0.005, "area change at R/20: {fine}, README 0.50 %");
     assert!(
         coarse / fine >= 2f64.powf(0.7),
         "area change {coarse} at R/10, {fine} at R/20: less than order 0.7"
     );
 }
 
-/// A 3D tank at rest reaches ρ g (H − z): the bottom pressure within 2 %,
-/// where P = 0 at the surface particles' centres (l0/2 below the surface)
-/// accounts for l0/(2H) = 1.25 % at H/40, and the gradient ρ g to 10⁻³.
+/// A 3D tank at rest is exact but for the free surface's place, as in 2D:
+/// P = 0 at the surface particles' centres, l0/2 below the surface, so the
+/// bottom pressure is ρ g (H − l0/2), an error of l0/(2H) = 1.25 % at H/40.
+/// Solved to rtol 1e-10, the bottom error, the gradient's and the noise
+/// are held to κ·rtol with κ up to 10⁴ for its 4,000 unknowns: 1e-6.
 #[test]
 fn a_3d_tank_at_rest_is_hydrostatic() {
-    let out = run_scene("hydrostatic_3d", &case("hydrostatic_3d.toml"), &["--end", "0.25"]);
+    let out = scratch("hydrostatic_3d").join("run");
+    let (ok, _, err) = run(mpsph()
+        .args(["run", "--quiet", "--end", "0.25", "--out"])
+        .arg(&out)
+        .arg(case("hydrostatic_3d.toml"))
+        .args(["--", "-ksp_rtol", "1e-10"]));
+    assert!(ok, "{err}");
     let s = read_json(&out.join("summary.json"));
+    let (l0, h) = (0.0025, 0.1);
     let e = number(&s, "mean_bottom_pressure_error");
-    assert!(e < 0.02, "bottom pressure error {e}");
-    assert!(number(&s, "pressure_gradient_error") < 1e-3);
+    assert!(
+        (e - l0 / (2.0 * h)).abs() < 1e-6,
+        "bottom pressure error {e}, expected l0/2H = {}",
+        l0 / (2.0 * h)
+    );
+    assert!(number(&s, "pressure_gradient_error") < 1e-6, "{s}");
+    assert!(number(&s, "pressure_noise") < 1e-6, "{s}");
     assert_eq!(number(&s, "particles_outside_tank"), 0.0);
 }
 
