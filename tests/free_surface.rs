@@ -235,3 +235,47 @@ fn a_failed_run_writes_its_summary_with_status_and_diagnosis() {
     // The metrics of the last good state are there.
     assert!(s["metrics"]["front_Z_last"].is_number(), "{s}");
 }
+
+/// While the column drains, the fluid at the back wall falls: the surge
+/// comes back from the far wall only after T ≈ 6 (t ≈ 0.5 s). With the
+/// shift kept from carrying particles past the wall's limit
+/// (`shifting.limit_at_walls`), no fluid particle within 6 l0 of the back
+/// wall rises faster than a tenth of √(g a) (0.12 m/s) from t = 0.2 to
+/// 0.4 s at a/40. Without it the first column runs up the wall (0.53 m/s
+/// by t = 0.36 s at a/40, 2.7 m/s at a/80: README, "Resolution, Courant
+/// number, round-off").
+#[test]
+fn with_the_shift_limited_at_walls_the_fluid_at_the_back_wall_falls() {
+    let scene = shipped_scene_with("dam_break", "shifting", "limit_at_walls = true", "limited_shift_scene");
+    let dir = scratch("limited_shift");
+    let (ok, o, e) = run(mpsph()
+        .arg("run")
+        .arg(&scene)
+        .args(["--quiet", "--end", "0.4", "--out"])
+        .arg(&dir));
+    assert!(ok, "{o}\n{e}");
+    let (a, l0, g): (f64, f64, f64) = (0.146, 0.00365, 9.81);
+    let bound = 0.1 * (g * a).sqrt();
+    let pvd = mpsph::output::Pvd::read(&dir.join("frames.pvd")).unwrap();
+    let mut frames = 0;
+    for (_, file) in pvd.entries() {
+        let f = read_vtu(&dir.join(file)).unwrap();
+        if f.time < 0.2 {
+            continue;
+        }
+        frames += 1;
+        let s = &f.particles;
+        let fluid = || (0..s.len()).filter(|&i| s.kind[i] == mpsph::particles::Kind::Fluid);
+        let wall = fluid().map(|i| s.x[i].x).fold(f64::INFINITY, f64::min);
+        let rise = fluid()
+            .filter(|&i| s.x[i].x < wall + 6.0 * l0)
+            .map(|i| s.u[i].y)
+            .fold(f64::NEG_INFINITY, f64::max);
+        assert!(
+            rise < bound,
+            "t = {}: a particle at the back wall rises at {rise} m/s (bound {bound})",
+            f.time
+        );
+    }
+    assert!(frames >= 20, "{frames} frames from t = 0.2 s");
+}

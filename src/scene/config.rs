@@ -878,6 +878,14 @@ pub struct Shifting {
     /// `D = coefficient · r_e · u_max Δt` in `δr = −D ∇C` (Skillen et al. 2013, A = 2).
     #[serde(default = "shift_coefficient")]
     pub coefficient: f64,
+    /// Keep a shift from carrying a particle past a wall's limit, where the
+    /// wall would put it back, so that the velocity's correction `(δr·∇)u`
+    /// reads the shift that is made (README, "Resolution, Courant number,
+    /// round-off": without it, mirror walls let the fluid's first column run
+    /// up the wall). Off by default until the README's tables are measured
+    /// with it.
+    #[serde(default)]
+    pub limit_at_walls: bool,
 }
 
 #[derive(Clone, Debug, Deserialize, Serialize)]

@@ -367,6 +367,19 @@ impl<'s> Projection<'s> {
         }
     }
 
+    /// How far inside a wall's particle line a fluid particle's centre is
+    /// kept. A mirror wall has no pressure force on a particle near it (its
+    /// images make ∂Π/∂n = 0 there): a particle centre is kept l0/2 from the
+    /// boundary (l0 inside the wall particles' line), a particle's
+    /// half-width, where its image is a spacing away.
+    fn wall_margin(&self) -> f64 {
+        if self.mirror_walls {
+            self.l0
+        } else {
+            0.0
+        }
+    }
+
     /// The largest fluid speed of the first `owned` particles of `state`, over every rank.
     fn global_max_speed(&self, state: &Particles, owned: usize) -> f64 {
         let mut u = [fluid_speed_max(&state.u[..owned], &state.kind[..owned])];
@@ -898,6 +911,10 @@ impl<'s> Projection<'s> {
                 max: 0.2 * self.l0,
             };
             stages::shifting(&state.kind, fs, size, pass, shift);
+            if sh.limit_at_walls && self.stages.walls {
+                let (kind, x) = (&state.kind[..owned], &state.x[..owned]);
+                stages::limit_shift_at_walls(&self.walls, kind, x, self.wall_margin(), &mut shift[..owned]);
+            }
             // The positions first: δr is then free to hold what the velocity
             // correction contracts with (the list keeps its own positions).
             let kind = &state.kind;
@@ -923,12 +940,8 @@ impl<'s> Projection<'s> {
         let mut inside_wall = Vec::new();
         let wall_crossings = if self.stages.walls {
             self.runs.walls += 1;
-            // A mirror wall has no pressure force on a particle near it (its
-            // images make ∂Π/∂n = 0 there): a particle centre is kept l0/2 from
-            // the boundary (l0 inside the wall particles' line), a particle's
-            // half-width, where its image is a spacing away.
             // The owned particles only: the halo's are their owners' to move.
-            let margin = if self.mirror_walls { self.l0 } else { 0.0 };
+            let margin = self.wall_margin();
             let (kind, x, u) = (&state.kind[..owned], &mut state.x[..owned], &mut state.u[..owned]);
             stages::enforce_walls(
                 &self.walls,

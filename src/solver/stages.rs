@@ -243,6 +243,33 @@ pub fn enforce_walls(
     crossed
 }
 
+/// Trims each fluid particle's shift `δr` so that it does not carry the
+/// particle beyond a wall's limit (`at + inside · margin`, where
+/// [`enforce_walls`] would put it back): the part of `δr` towards the wall
+/// past the limit is dropped (none of it if the particle is past it
+/// already). The shift that is made is then the one the velocity's
+/// correction `(δr·∇)u` reads: a shift into the wall that the wall undoes
+/// would carry the velocity from beyond the fluid, read by a one-sided
+/// gradient there.
+pub fn limit_shift_at_walls(planes: &[WallPlane], kind: &[Kind], x: &[Vec3], margin: f64, shift: &mut [Vec3]) {
+    par_for_each(shift, |i, s| {
+        if kind[i] != Kind::Fluid {
+            return;
+        }
+        for w in planes {
+            let inward = -s[w.axis] * w.inside;
+            if inward <= 0.0 {
+                continue;
+            }
+            // How far the shift goes past the limit, towards the wall.
+            let past = (w.at + w.inside * margin - (x[i][w.axis] + s[w.axis])) * w.inside;
+            if past > 0.0 {
+                s[w.axis] += w.inside * past.min(inward);
+            }
+        }
+    });
+}
+
 /// Puts back every fluid particle that entered a solid wall (the region of
 /// `solid`'s shapes) onto its surface along the distance's gradient, normal
 /// velocity reversed and damped as at a plane wall; returns how many.
@@ -358,5 +385,44 @@ pub fn time_step(courant: f64, diffusion: f64, l0: f64, u_max: f64, nu: f64, dt_
 pub fn wrap_periodic(domain: &Domain, x: &mut [Vec3]) {
     if domain.periodic.iter().any(|&p| p) {
         x.iter_mut().for_each(|x| domain.wrap(x));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{limit_shift_at_walls, WallPlane};
+    use crate::geometry::Vec3;
+    use crate::particles::Kind;
+
+    /// A wall at x = 0 (fluid at x > 0) with its limit at 0.5: the part of a
+    /// shift past the limit is dropped, the rest of it kept.
+    #[test]
+    fn a_shift_stops_at_the_walls_limit() {
+        let wall = [WallPlane {
+            axis: 0,
+            at: 0.0,
+            inside: 1.0,
+        }];
+        let x = [
+            Vec3::new(0.5, 1.0, 0.0), // at the limit
+            Vec3::new(0.6, 1.0, 0.0), // inside, shifted past the limit
+            Vec3::new(0.6, 1.0, 0.0), // shifted away from the wall
+            Vec3::new(0.4, 1.0, 0.0), // past the limit already
+            Vec3::new(0.5, 1.0, 0.0), // a wall particle
+        ];
+        let kind = [Kind::Fluid, Kind::Fluid, Kind::Fluid, Kind::Fluid, Kind::Wall];
+        let mut shift = [
+            Vec3::new(-0.01, 0.02, 0.0),
+            Vec3::new(-0.25, 0.02, 0.0),
+            Vec3::new(0.05, 0.02, 0.0),
+            Vec3::new(-0.01, 0.02, 0.0),
+            Vec3::new(-0.01, 0.02, 0.0),
+        ];
+        limit_shift_at_walls(&wall, &kind, &x, 0.5, &mut shift);
+        assert_eq!(shift[0], Vec3::new(0.0, 0.02, 0.0));
+        assert!((shift[1].x + 0.1).abs() < 1e-15 && shift[1].y == 0.02, "{:?}", shift[1]);
+        assert_eq!(shift[2], Vec3::new(0.05, 0.02, 0.0));
+        assert_eq!(shift[3], Vec3::new(0.0, 0.02, 0.0));
+        assert_eq!(shift[4], Vec3::new(-0.01, 0.02, 0.0));
     }
 }
