@@ -167,6 +167,13 @@ pub struct WallPlane {
     pub inside: f64,
 }
 
+impl WallPlane {
+    /// Where a fluid particle's centre is kept, `margin` inside the line.
+    fn limit(&self, margin: f64) -> f64 {
+        self.at + self.inside * margin
+    }
+}
+
 /// The mirror image of `x` in the walls it lies beyond: each wall's boundary
 /// is `l0/2` inside its wall particles' line (the fluid's first row mirrors the
 /// wall particles, the second the first dummies, and so on).
@@ -226,7 +233,7 @@ pub fn enforce_walls(
             continue;
         }
         for w in planes {
-            let limit = w.at + w.inside * margin;
+            let limit = w.limit(margin);
             let depth = (limit - x[i][w.axis]) * w.inside;
             if depth > tolerance {
                 if depth > deep && inside.last() != Some(&i) {
@@ -262,7 +269,7 @@ pub fn limit_shift_at_walls(planes: &[WallPlane], kind: &[Kind], x: &[Vec3], mar
                 continue;
             }
             // How far the shift goes past the limit, towards the wall.
-            let past = (w.at + w.inside * margin - (x[i][w.axis] + s[w.axis])) * w.inside;
+            let past = (w.limit(margin) - (x[i][w.axis] + s[w.axis])) * w.inside;
             if past > 0.0 {
                 s[w.axis] += w.inside * past.min(inward);
             }
