@@ -142,9 +142,7 @@ fn mps_with_a_kernels_weights_is_its_isph_twin() {
             &["-ksp_rtol", "1e-12"],
         );
         assert_eq!(s["steps"], 50);
-        let pvd = mpsph::output::Pvd::read(&dir.join("frames.pvd")).unwrap();
-        let last = &pvd.entries().last().unwrap().1;
-        frames.push(read_vtu(&dir.join(last)).unwrap().particles);
+        frames.push(read_vtu(&last_frame(&dir)).unwrap().particles);
     }
     let (a, b) = (&frames[0], &frames[1]);
     let l0: f64 = A20.parse().unwrap();

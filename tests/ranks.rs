@@ -38,9 +38,7 @@ fn run_on(ranks: usize, scene_file: &Path, extra: &[&str], tag: &str) -> (VtuDat
     assert!(ok, "{tag} on {ranks} ranks failed:\n{o}\n{e}");
     let s = read_json(&dir.join("summary.json"));
     assert_eq!(s["ranks"].as_u64(), Some(ranks as u64));
-    let pvd = Pvd::read(&dir.join("frames.pvd")).unwrap();
-    let last = &pvd.entries().last().unwrap().1;
-    (read_vtu(&dir.join(last)).unwrap(), s)
+    (read_vtu(&last_frame(&dir)).unwrap(), s)
 }
 
 /// The largest of `d` and its index.

@@ -295,9 +295,7 @@ fn isph_twin_matches_mps_on_the_dam_break() {
                 s["method"]
             );
         }
-        let pvd = mpsph::output::Pvd::read(&dir.join("frames.pvd")).unwrap();
-        let last = &pvd.entries().last().unwrap().1;
-        frames.push(read_vtu(&dir.join(last)).unwrap().particles);
+        frames.push(read_vtu(&last_frame(&dir)).unwrap().particles);
     }
     let (a, b) = (&frames[0], &frames[1]);
     let l0 = 0.00365;
@@ -400,9 +398,7 @@ fn two_ranks_match_one_rank() {
             .arg(&dir)
             .args(["--", "-ksp_rtol", "1e-12"]));
         assert!(ok, "dam break on {ranks} ranks failed:\n{o}\n{e}");
-        let pvd = mpsph::output::Pvd::read(&dir.join("frames.pvd")).unwrap();
-        let last = &pvd.entries().last().unwrap().1;
-        frames.push(read_vtu(&dir.join(last)).unwrap().particles);
+        frames.push(read_vtu(&last_frame(&dir)).unwrap().particles);
     }
     let rel = (g[0] - g[1]).abs() / g[0].abs();
     assert!(rel < 1e-8, "1 rank {} vs 2 ranks {}: relative {rel:e}", g[0], g[1]);
@@ -471,10 +467,7 @@ fn a_tank_whose_width_is_no_whole_number_of_spacings_stays_at_rest() {
 #[test]
 fn a_source_override_drops_the_divergence_sources_relaxation() {
     let bare = shipped_scene_without("dam_break", "density_relaxation_time", "source_override_bare_scene");
-    let last_frame = |dir: &Path| {
-        let pvd = mpsph::output::Pvd::read(&dir.join("frames.pvd")).unwrap();
-        std::fs::read(dir.join(&pvd.entries().last().unwrap().1)).unwrap()
-    };
+    let last_bytes = |dir: &Path| std::fs::read(last_frame(dir)).unwrap();
     for src in ["density", "mixed"] {
         let args = ["--source", src, "--spacing", "0.0146", "--max-steps", "3"];
         let (s, shipped) = run_scene(&format!("source_override_{src}"), "dam_break", &args, &[]);
@@ -486,7 +479,7 @@ fn a_source_override_drops_the_divergence_sources_relaxation() {
             &[],
         );
         assert!(
-            last_frame(&shipped) == last_frame(&without),
+            last_bytes(&shipped) == last_bytes(&without),
             "--source {src}: not the run of the scene without its relaxation"
         );
     }

@@ -70,6 +70,12 @@ pub fn checkpoints_in(dir: &Path) -> Vec<PathBuf> {
         .collect()
 }
 
+/// The file of the last frame a run wrote into `dir` (by its `frames.pvd`).
+pub fn last_frame(dir: &Path) -> PathBuf {
+    let pvd = mpsph::output::Pvd::read(&dir.join("frames.pvd")).unwrap();
+    dir.join(&pvd.entries().last().unwrap().1)
+}
+
 pub fn read_json(path: &Path) -> serde_json::Value {
     let s = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
     serde_json::from_str(&s).unwrap_or_else(|e| panic!("parse {}: {e}", path.display()))
