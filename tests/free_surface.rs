@@ -60,20 +60,22 @@ fn the_built_in_dam_break_runs_to_its_end_with_mps_and_isph() {
         );
         // It reached the far wall (T ≈ 3.1 of 10.4), ran up it and fell back;
         // the residual height follows Table 6 to its last point (τ = 7.4):
-        // README at a/20 6.6 %, 4.8–8.6 % over jittered starts (after the
-        // impact it is a matter of round-off), within a quarter of the top.
-        assert!(metric(&s, "height_rms_error") < 1.25 * 0.086, "{m}: {s}");
+        // README at a/20 4.0 % (MPS) and 4.1 % (ISPH), 4.3–6.8 % over
+        // jittered starts (after the impact it is a matter of round-off),
+        // within a quarter of the top.
+        assert!(metric(&s, "height_rms_error") < 1.25 * 0.068, "{m}: {s}");
         assert!(
             s["metrics"]["height_points_compared"].as_u64().unwrap() >= 16,
             "{m}: {s}"
         );
         let impact = metric(&s, "impact_T");
         assert!(impact > 2.5 && impact < 3.6, "{m}: impact at T = {impact}");
-        // README at a/20: 9.0 % from Martin & Moyce over every Table 2 point
-        // until the wall, 4.1 % from Koshizuka & Oka's own MPS front; each
+        // README at a/20 (the summary's metrics, "Resolution, Courant number,
+        // round-off"): 9.3 % from Martin & Moyce over every Table 2 point
+        // until the wall, 4.0 % from Koshizuka & Oka's own MPS front; each
         // within a quarter of its figure.
-        assert!(metric(&s, "front_rms_error") < 1.25 * 0.090, "{m}: {s}");
-        assert!(metric(&s, "front_rms_error_vs_ko1996_mps") < 1.25 * 0.041, "{m}: {s}");
+        assert!(metric(&s, "front_rms_error") < 1.25 * 0.093, "{m}: {s}");
+        assert!(metric(&s, "front_rms_error_vs_ko1996_mps") < 1.25 * 0.040, "{m}: {s}");
         // Points beyond T = 2.5 count: Table 2 has 9 points up to T = 2.5.
         assert!(
             s["metrics"]["front_points_compared"].as_u64().unwrap() >= 12,
@@ -115,7 +117,7 @@ fn three_perturbed_starts_finish_and_their_fronts_agree() {
     }
     // Fronts agree until the impact within a tenth of a spacing (l0 = a/20:
     // 5e-3 a) at every step the three share (Z = x/a): round-off does not
-    // move the discrete front by a particle (README: 3.9e-6 a measured).
+    // move the discrete front by a particle (README: 4.9e-5 a measured).
     for k in 1..3 {
         let (a, b) = (&fronts[0], &fronts[k]);
         let n = a.len().min(b.len());
@@ -236,15 +238,17 @@ fn a_failed_run_writes_its_summary_with_status_and_diagnosis() {
 
 /// While the column drains, the fluid at the back wall falls: the surge
 /// comes back from the far wall only after T ≈ 6 (t ≈ 0.5 s). With the
-/// shift kept from carrying particles past the wall's limit
-/// (`shifting.limit_at_walls`), no fluid particle within 6 l0 of the back
+/// shift kept from carrying particles past the wall's limit (shipped,
+/// `shifting.limit_at_walls`), no fluid particle within 6 l0 of the back
 /// wall rises faster than a tenth of √(g a) (0.12 m/s) from t = 0.2 to
 /// 0.4 s at a/40. Without it the first column runs up the wall (0.53 m/s
 /// by t = 0.36 s at a/40, 2.7 m/s at a/80: README, "Resolution, Courant
 /// number, round-off").
 #[test]
-fn with_the_shift_limited_at_walls_the_fluid_at_the_back_wall_falls() {
-    let scene = shipped_scene_with("dam_break", "shifting", "limit_at_walls = true", "limited_shift_scene");
+fn the_fluid_at_the_back_wall_falls_while_the_column_drains() {
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("cases")
+        .join("dam_break.toml");
     let dir = scratch("limited_shift");
     let (ok, o, e) = run(mpsph()
         .arg("run")

@@ -507,13 +507,14 @@ fn the_density_relaxation_holds_the_dam_breaks_volume() {
 }
 
 /// Lobovský et al. (2014), H = 300 mm, at l0 = H/120 (below the 3 mm of
-/// the sensor): P1's plateau over 3 < t* < 5.5 lies within the band of the
-/// experiment's 100 repetitions (their 2.5 and 97.5 % levels, Fig. 20:
-/// 0.632–0.924 ρgH; README "Hydrostatic tank and Lobovský's P1": 0.70
-/// measured here, 0.707 in the single run of the reference), and the impact
-/// comes within 5 % + l0/H of the measured t* (the stress suite's bound).
+/// the sensor): the impact comes within 5 % + l0/H of the measured t*, and
+/// P1's plateau over 3 < t* < 5.5 within the spread of published 2D
+/// single-phase computations about De Courcy et al.'s 0.993 ρgH (11 %, the
+/// stress suite's bounds). README "Hydrostatic tank and Lobovský's P1":
+/// 0.904, 0.922 and 0.913 from three starts, against the experiment's 0.707 (event 5)
+/// and 0.632–0.924 over its 100 repetitions.
 #[test]
-fn lobovskys_p1_at_h120_lies_within_the_experiments_repetitions() {
+fn lobovskys_p1_at_h120_lies_with_the_2d_computations() {
     use mpsph::reference::lobovsky;
     let l0 = 0.0025;
     let (s, _) = run_scene("lobovsky_h120", "lobovsky_h300", &["--spacing", "0.0025"], &[]);
@@ -527,9 +528,9 @@ fn lobovskys_p1_at_h120_lies_within_the_experiments_repetitions() {
         (impact - measured).abs() <= lobovsky::impact_tolerance(measured, l0),
         "impact t* {impact} against {measured}"
     );
-    let (lo, hi) = lobovsky::repetitions_plateau_band();
+    let computed = lobovsky::plateau_mean_interpolated(&lobovsky::computed_2d(lobovsky::Sensor::P1)).unwrap();
     assert!(
-        plateau >= lo && plateau <= hi,
-        "plateau {plateau} ρgH outside the repetitions' {lo}–{hi}"
+        (plateau - computed).abs() <= lobovsky::COMPUTED_2D_SPREAD * computed,
+        "plateau {plateau} ρgH, the 2D computation's {computed}"
     );
 }

@@ -882,9 +882,9 @@ pub struct Shifting {
     /// wall would put it back, so that the velocity's correction `(δr·∇)u`
     /// reads the shift that is made (README, "Resolution, Courant number,
     /// round-off": without it, mirror walls let the fluid's first column run
-    /// up the wall). Off by default until the README's tables are measured
-    /// with it.
-    #[serde(default)]
+    /// up the wall, and the fluid next to every wall thins to 0.95–0.98 n0
+    /// at l0 = H/120). On by default; `false` gives the scheme before it.
+    #[serde(default = "yes")]
     pub limit_at_walls: bool,
 }
 
