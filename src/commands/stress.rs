@@ -29,6 +29,9 @@ pub struct StressArgs {
     /// Run only the cases whose name contains this.
     #[arg(long)]
     pub only: Option<String>,
+    /// Replace an earlier suite's table and runs in that folder.
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// One line of the table.
@@ -738,6 +741,14 @@ fn write_tables(out: &Path, rows: &[Row]) -> Result<()> {
 
 pub fn run(args: &StressArgs) -> Result<()> {
     let out = &args.out;
+    // Each case's child run replaces its folder: an earlier suite is kept
+    // unless it is meant to go.
+    if out.join("stress.csv").exists() && !args.force {
+        bail!(
+            "{} holds an earlier suite's table; give --force to replace it",
+            out.display()
+        );
+    }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let t0 = Instant::now();
     let mut rows = Vec::new();
@@ -788,6 +799,28 @@ pub fn run(args: &StressArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_earlier_suite_is_kept_without_force() {
+        let d = std::env::temp_dir().join(format!("mpsph-stress-earlier-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(d.join("stress.csv"), "case,pass\n").unwrap();
+        let args = StressArgs {
+            quick: true,
+            out: d.clone(),
+            only: Some("no case has this name".into()),
+            force: false,
+        };
+        let e = run(&args).unwrap_err().to_string();
+        assert!(
+            e.contains("give --force") && e.contains(&d.display().to_string()),
+            "{e}"
+        );
+        assert_eq!(std::fs::read_to_string(d.join("stress.csv")).unwrap(), "case,pass\n");
+        // With --force the (here empty) selection runs.
+        run(&StressArgs { force: true, ..args }).unwrap();
+        let _ = std::fs::remove_dir_all(&d);
+    }
 
     #[test]
     fn non_finite_csv_fields_are_found() {
