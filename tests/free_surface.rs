@@ -236,8 +236,9 @@ fn a_failed_run_writes_its_summary_with_status_and_diagnosis() {
     assert!(s["metrics"]["front_Z_last"].is_number(), "{s}");
 }
 
-/// While the column drains, the fluid at the back wall falls: the surge
-/// comes back from the far wall only after T ≈ 6 (t ≈ 0.5 s). With the
+/// While the built-in dam break's column drains, the fluid at the back wall
+/// falls: the surge comes back from the far wall only after T ≈ 6 (t ≈
+/// 0.5 s). With the
 /// shift kept from carrying particles past the wall's limit (shipped,
 /// `shifting.limit_at_walls`), no fluid particle within 6 l0 of the back
 /// wall rises faster than a tenth of √(g a) (0.12 m/s) from t = 0.2 to
@@ -246,15 +247,8 @@ fn a_failed_run_writes_its_summary_with_status_and_diagnosis() {
 /// number, round-off").
 #[test]
 fn the_fluid_at_the_back_wall_falls_while_the_column_drains() {
-    let scene = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("cases")
-        .join("dam_break.toml");
     let dir = scratch("limited_shift");
-    let (ok, o, e) = run(mpsph()
-        .arg("run")
-        .arg(&scene)
-        .args(["--quiet", "--end", "0.4", "--out"])
-        .arg(&dir));
+    let (ok, o, e) = run(mpsph().arg("run").args(["--quiet", "--end", "0.4", "--out"]).arg(&dir));
     assert!(ok, "{o}\n{e}");
     let (a, l0, g): (f64, f64, f64) = (0.146, 0.00365, 9.81);
     let bound = 0.1 * (g * a).sqrt();
