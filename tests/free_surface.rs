@@ -238,9 +238,8 @@ fn a_failed_run_writes_its_summary_with_status_and_diagnosis() {
 
 /// While the built-in dam break's column drains, the fluid at the back wall
 /// falls: the surge comes back from the far wall only after T ≈ 6 (t ≈
-/// 0.5 s). With the
-/// shift kept from carrying particles past the wall's limit (shipped,
-/// `shifting.limit_at_walls`), no fluid particle within 6 l0 of the back
+/// 0.5 s). With the shift kept from carrying particles past the wall's limit
+/// (shipped, `shifting.limit_at_walls`), no fluid particle within 6 l0 of the back
 /// wall rises faster than a tenth of √(g a) (0.12 m/s) from t = 0.2 to
 /// 0.4 s at a/40. Without it the first column runs up the wall (0.53 m/s
 /// by t = 0.36 s at a/40, 2.7 m/s at a/80: README, "Resolution, Courant

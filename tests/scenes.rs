@@ -511,8 +511,8 @@ fn the_density_relaxation_holds_the_dam_breaks_volume() {
 /// P1's plateau over 3 < t* < 5.5 within the spread of published 2D
 /// single-phase computations about De Courcy et al.'s 0.993 ρgH (11 %, the
 /// stress suite's bounds). README "Hydrostatic tank and Lobovský's P1":
-/// 0.904, 0.922 and 0.913 from three starts, against the experiment's 0.707 (event 5)
-/// and 0.632–0.924 over its 100 repetitions.
+/// 0.904, 0.922 and 0.913 from three starts, against the experiment's 0.707
+/// (event 5) and 0.632–0.924 over its 100 repetitions.
 #[test]
 fn lobovskys_p1_at_h120_lies_with_the_2d_computations() {
     use mpsph::reference::lobovsky;
