@@ -530,7 +530,7 @@ fn lobovskys_p1_at_h120_lies_with_the_2d_computations() {
     );
     let computed = lobovsky::plateau_mean_interpolated(&lobovsky::computed_2d(lobovsky::Sensor::P1)).unwrap();
     assert!(
-        (plateau - computed).abs() <= lobovsky::COMPUTED_2D_SPREAD * computed,
+        lobovsky::within_computed_2d_spread(plateau, computed),
         "plateau {plateau} ρgH, the 2D computation's {computed}"
     );
 }

@@ -620,7 +620,7 @@ fn violent_impact(out: &Path, quick: bool, rows: &mut Vec<Row>) -> Result<()> {
         let (p_ok, p_text) = match check {
             Plateau::Reported => (true, "(plateau reported, not checked at this l0)".to_string()),
             Plateau::Computed2d => (
-                matches!((p_sim, p_2d), (Some(a), Some(b)) if (a - b).abs() <= lobovsky::COMPUTED_2D_SPREAD * b),
+                matches!((p_sim, p_2d), (Some(a), Some(b)) if lobovsky::within_computed_2d_spread(a, b)),
                 format!(
                     ", plateau (3 < t* < 5.5) within {:.0} % of the 2D computation (De Courcy et al. 2024)",
                     1e2 * lobovsky::COMPUTED_2D_SPREAD

@@ -164,6 +164,12 @@ pub fn repetitions_plateau_band() -> (f64, f64) {
 /// give 0.885–0.975, at most 11 % below it.
 pub const COMPUTED_2D_SPREAD: f64 = 0.11;
 
+/// Whether a plateau lies within [`COMPUTED_2D_SPREAD`] of the 2D computation's
+/// `computed` (the stress suite's and the tests' criterion).
+pub fn within_computed_2d_spread(plateau: f64, computed: f64) -> bool {
+    (plateau - computed).abs() <= COMPUTED_2D_SPREAD * computed
+}
+
 /// The mean over `3 < t* < 5.5` of a series' linear interpolant (2501 uniform samples), for series not
 /// sampled uniformly in time; `None` if the series does not cover the window.
 pub fn plateau_mean_interpolated(series: &[(f64, f64)]) -> Option<f64> {
@@ -269,6 +275,20 @@ pub fn water_level_rms_error(gauge: Gauge, sim: &[(f64, f64)], t_from: f64, t_to
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn the_2d_spread_holds_the_limited_scheme_and_not_the_thinned_walls() {
+        let computed = plateau_mean_interpolated(&computed_2d(Sensor::P1)).unwrap();
+        // README, "Hydrostatic tank and Lobovský's P1": H/120 with the shift's
+        // limit at walls 0.904, without it 0.696.
+        assert!(within_computed_2d_spread(0.904, computed));
+        assert!(!within_computed_2d_spread(0.696, computed));
+        assert!(!within_computed_2d_spread(
+            computed * (1.0 + 1.01 * COMPUTED_2D_SPREAD),
+            computed
+        ));
+    }
+
     use super::*;
 
     /// The header quotes 3 decimals: agreement to half a unit of the last.
