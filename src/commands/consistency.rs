@@ -8,6 +8,7 @@ use crate::kernels::{weight_by_name, Weight};
 use crate::neighbours::CellList;
 use crate::operators::particle_sets::periodic_unit_lattice;
 use crate::operators::{observed_order, operator_errors, MpsOperators, Normalisation, OperatorErrors};
+use crate::output::atomic::write_atomic;
 use crate::plot::{line_plot, Series};
 use anyhow::{bail, Context};
 use std::fmt::Write as _;
@@ -41,6 +42,9 @@ pub struct ConsistencyArgs {
     /// Directory for the CSV, Markdown and PNG files.
     #[arg(long, default_value = ".")]
     pub out: PathBuf,
+    /// Replace the files of an earlier study in `--out`.
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// `--normalisation` by word.
@@ -81,26 +85,31 @@ pub fn run(args: &ConsistencyArgs) -> anyhow::Result<()> {
     let dim = Dim::new(args.dim).with_context(|| format!("--dim must be 2 or 3, not {}", args.dim))?;
     let weight: Arc<dyn Weight> = Arc::from(weight_by_name(&args.weight)?);
     check(args)?;
+    let word = args.normalisation.word();
+    let stem = format!("consistency_{}_{}d_{word}", weight.name(), dim.d());
+    let csv_path = args.out.join(format!("{stem}.csv"));
+    let md_path = args.out.join(format!("{stem}.md"));
+    let png_path = |op: &str| args.out.join(format!("{stem}_{}.png", op.to_lowercase()));
+    let ops = ["gradient", "Laplacian"];
+    let mut files = vec![csv_path.clone(), md_path.clone()];
+    files.extend(ops.map(png_path));
+    super::keep_earlier(&files, args.force)?;
     let norm = Normalisation::from(args.normalisation);
     let samples = study(&weight, dim, &args.re, &args.jitter, &args.sizes, norm, args.seed)?;
 
     // Written only once the study has run: a bad argument leaves no directory behind.
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
-    let word = args.normalisation.word();
-    let stem = format!("consistency_{}_{}d_{word}", weight.name(), dim.d());
-    let csv_path = args.out.join(format!("{stem}.csv"));
-    std::fs::write(&csv_path, csv(&samples)).with_context(|| format!("writing {}", csv_path.display()))?;
+    write_atomic(&csv_path, csv(&samples).as_bytes())?;
     let title = format!(
         "MPS consistency, weight {} in {}D, {word} normalisation",
         weight.name(),
         dim.d()
     );
     let md = markdown(&title, &samples);
-    let md_path = args.out.join(format!("{stem}.md"));
-    std::fs::write(&md_path, &md).with_context(|| format!("writing {}", md_path.display()))?;
+    write_atomic(&md_path, md.as_bytes())?;
     print!("{md}");
-    for (op, pick) in [("gradient", 0), ("Laplacian", 1)] {
-        let path = args.out.join(format!("{stem}_{}.png", op.to_lowercase()));
+    for (pick, op) in ops.into_iter().enumerate() {
+        let path = png_path(op);
         let series = plot_series(&samples, pick);
         line_plot(
             &path,
@@ -262,6 +271,7 @@ mod tests {
             normalisation: NormalisationArg::Lattice,
             seed: 1,
             out,
+            force: false,
         }
     }
 
@@ -284,6 +294,18 @@ mod tests {
         for op in ["gradient", "laplacian"] {
             assert!(out.join(format!("consistency_koshizuka_2d_lattice_{op}.png")).is_file());
         }
+        // A second study keeps the first one's files unless given --force.
+        let mut again = args(out.clone());
+        again.seed = 2;
+        let e = run(&again).unwrap_err().to_string();
+        assert!(
+            e.contains("consistency_koshizuka_2d_lattice.csv") && e.contains("--force"),
+            "{e}"
+        );
+        assert_eq!(std::fs::read_to_string(stem.with_extension("csv")).unwrap(), csv);
+        again.force = true;
+        run(&again).unwrap();
+        assert_ne!(std::fs::read_to_string(stem.with_extension("csv")).unwrap(), csv);
         std::fs::remove_dir_all(&out).unwrap();
     }
 

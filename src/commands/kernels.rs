@@ -6,6 +6,7 @@ use crate::geometry::Dim;
 use crate::kernels::{
     kernel_by_name, w_grad, w_lap, weight_by_name, DerivedKernels, Kernel, MpsConstants, SelfTerm, Weight,
 };
+use crate::output::atomic::write_atomic;
 use crate::plot::{line_plot, Series};
 use anyhow::{bail, Context};
 use std::fmt::Write as _;
@@ -29,6 +30,9 @@ pub struct KernelsArgs {
     /// Directory for the CSV table and the PNG plot.
     #[arg(long, default_value = ".")]
     pub out: PathBuf,
+    /// Replace the CSV and PNG of an earlier run in `--out`.
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// Samples of the tables: `q = i / N_Q`.
@@ -39,11 +43,23 @@ pub fn run(args: &KernelsArgs) -> anyhow::Result<()> {
     if !(args.re.is_finite() && args.re > 0.0) {
         bail!("--re must be a positive number of lattice spacings, not {}", args.re);
     }
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
-    match (&args.weight, &args.kernel) {
-        (Some(name), None) => run_weight(weight_by_name(name)?.as_ref(), dim, args.re, &args.out),
-        (None, Some(name)) => run_kernel(kernel_by_name(name, dim)?.as_ref(), dim, args.re, &args.out),
+    let (weight, kernel) = match (&args.weight, &args.kernel) {
+        (Some(name), None) => (Some(weight_by_name(name)?), None),
+        (None, Some(name)) => (None, Some(kernel_by_name(name, dim)?)),
         _ => bail!("give exactly one of --weight NAME or --kernel NAME"),
+    };
+    let stem = match (&weight, &kernel) {
+        (Some(w), _) => format!("weight_{}_{}d", w.name(), dim.d()),
+        (_, Some(k)) => format!("kernel_{}_{}d", k.name(), dim.d()),
+        _ => unreachable!("one of the two is given"),
+    };
+    let files = ["csv", "png"].map(|ext| args.out.join(format!("{stem}.{ext}")));
+    super::keep_earlier(&files, args.force)?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    match (weight, kernel) {
+        (Some(w), _) => run_weight(w.as_ref(), dim, args.re, &args.out, &stem),
+        (_, Some(k)) => run_kernel(k.as_ref(), dim, args.re, &args.out, &stem),
+        _ => unreachable!("one of the two is given"),
     }
 }
 
@@ -88,10 +104,9 @@ pub fn constants_report(w: &dyn Weight, dim: Dim, re: f64) -> String {
     s
 }
 
-fn run_weight(w: &dyn Weight, dim: Dim, re: f64, out: &Path) -> anyhow::Result<()> {
+fn run_weight(w: &dyn Weight, dim: Dim, re: f64, out: &Path, stem: &str) -> anyhow::Result<()> {
     print!("{}", constants_report(w, dim, re));
     let dk = DerivedKernels::new(w, dim);
-    let stem = format!("weight_{}_{}d", w.name(), dim.d());
     let mut csv = String::from("q,w,W_sigma,W_grad,W_lap,dW_grad,dW_lap\n");
     let qs: Vec<f64> = (0..=N_Q).map(|i| i as f64 / N_Q as f64).collect();
     for &q in &qs {
@@ -106,7 +121,7 @@ fn run_weight(w: &dyn Weight, dim: Dim, re: f64, out: &Path) -> anyhow::Result<(
             dk.lap.derivative(q)
         );
     }
-    write_csv(out, &stem, &csv)?;
+    write_csv(out, stem, &csv)?;
     // Koshizuka's W_∇ grows like 1/q: start the plot at q = 0.05.
     let curve = |label: &str, k: &dyn Kernel| Series {
         label: label.to_string(),
@@ -119,10 +134,10 @@ fn run_weight(w: &dyn Weight, dim: Dim, re: f64, out: &Path) -> anyhow::Result<(
         curve("W_lap", &dk.lap),
     ];
     let title = format!("kernels of the MPS weight {} ({}D)", w.name(), dim.d());
-    plot(out, &stem, &title, &series)
+    plot(out, stem, &title, &series)
 }
 
-fn run_kernel(k: &dyn Kernel, dim: Dim, re: f64, out: &Path) -> anyhow::Result<()> {
+fn run_kernel(k: &dyn Kernel, dim: Dim, re: f64, out: &Path, stem: &str) -> anyhow::Result<()> {
     let (wg, wl) = (w_grad(k), w_lap(k));
     println!(
         "kernel {} in {}D: MPS weights w_grad = -(q/d) W' (eq. 28), w_lap = -(d/q) W' (eq. 29)",
@@ -131,7 +146,6 @@ fn run_kernel(k: &dyn Kernel, dim: Dim, re: f64, out: &Path) -> anyhow::Result<(
     );
     print!("{}", constants_report(&wg, dim, re));
     print!("{}", constants_report(&wl, dim, re));
-    let stem = format!("kernel_{}_{}d", k.name(), dim.d());
     let mut csv = String::from("q,W,dW,w_grad,w_lap\n");
     let qs: Vec<f64> = (0..=N_Q).map(|i| i as f64 / N_Q as f64).collect();
     for &q in &qs {
@@ -144,7 +158,7 @@ fn run_kernel(k: &dyn Kernel, dim: Dim, re: f64, out: &Path) -> anyhow::Result<(
             wl.w(q)
         );
     }
-    write_csv(out, &stem, &csv)?;
+    write_csv(out, stem, &csv)?;
     // Each weight divided by its A_0, so the three curves are normalised alike.
     let curve = |label: &str, f: &dyn Fn(f64) -> f64| Series {
         label: label.to_string(),
@@ -158,12 +172,12 @@ fn run_kernel(k: &dyn Kernel, dim: Dim, re: f64, out: &Path) -> anyhow::Result<(
         curve("w_lap / A_0", &|q| wl.w(q) / al),
     ];
     let title = format!("MPS weights of the SPH kernel {} ({}D)", k.name(), dim.d());
-    plot(out, &stem, &title, &series)
+    plot(out, stem, &title, &series)
 }
 
 fn write_csv(out: &Path, stem: &str, csv: &str) -> anyhow::Result<()> {
     let path = out.join(format!("{stem}.csv"));
-    std::fs::write(&path, csv).with_context(|| format!("writing {}", path.display()))?;
+    write_atomic(&path, csv.as_bytes())?;
     println!("wrote {}", path.display());
     Ok(())
 }
@@ -206,6 +220,7 @@ mod tests {
             dim: 2,
             re: 2.1,
             out: dir.clone(),
+            force: false,
         };
         run(&weight).unwrap();
         let kernel = KernelsArgs {
@@ -214,6 +229,7 @@ mod tests {
             dim: 3,
             re: 3.1,
             out: dir.clone(),
+            force: false,
         };
         run(&kernel).unwrap();
         for (stem, cols) in [("weight_koshizuka_2d", 7), ("kernel_wendland_c2_3d", 5)] {
@@ -234,6 +250,13 @@ mod tests {
             .map(|x| x.parse().unwrap())
             .collect();
         assert_eq!(last, vec![1.0, 0.0, 0.0, 0.0, 0.0]);
+        // A second run keeps the first one's files unless given --force.
+        let before = std::fs::read(dir.join("weight_koshizuka_2d.csv")).unwrap();
+        let again = KernelsArgs { re: 3.1, ..weight };
+        let e = run(&again).unwrap_err().to_string();
+        assert!(e.contains("weight_koshizuka_2d.csv") && e.contains("--force"), "{e}");
+        assert_eq!(std::fs::read(dir.join("weight_koshizuka_2d.csv")).unwrap(), before);
+        run(&KernelsArgs { force: true, ..again }).unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
@@ -246,6 +269,7 @@ mod tests {
             dim: 2,
             re: 2.1,
             out: dir.clone(),
+            force: false,
         };
         assert!(run(&a).unwrap_err().to_string().contains("koshizuka"));
         let a = KernelsArgs {
@@ -254,6 +278,7 @@ mod tests {
             dim: 4,
             re: 2.1,
             out: dir.clone(),
+            force: false,
         };
         assert!(run(&a).unwrap_err().to_string().contains("--dim"));
         let a = KernelsArgs {
@@ -262,6 +287,7 @@ mod tests {
             dim: 2,
             re: 2.1,
             out: dir.clone(),
+            force: false,
         };
         assert!(run(&a).is_err());
         let _ = std::fs::remove_dir_all(&dir);
