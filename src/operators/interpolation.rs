@@ -97,8 +97,10 @@ mod tests {
         interp
             .interpolate(&cells, |_| l0 * l0, &vec![3.0; x.len()], &points, &mut out)
             .unwrap();
-        // A lattice quadrature of 3 ∫W = 3 at h = 4 l0 (C2 kernel): a few parts in 1e3.
-        assert!(out.iter().all(|v| (v - 3.0).abs() < 3e-2), "{out:?}");
+        // A lattice quadrature of 3 ∫W = 3 at h = 4 l0: the C2 kernel's
+        // sum misses its integral by a few parts in 1e3 (under 5e-3), as the
+        // points move off the lattice.
+        assert!(out.iter().all(|v| (v / 3.0 - 1.0).abs() < 5e-3), "{out:?}");
         let small = CellList::new(&domain, 2.0 * l0).unwrap();
         assert!(matches!(
             interp.interpolate(&small, |_| 1.0, &[], &[], &mut []),
