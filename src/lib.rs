@@ -18,6 +18,8 @@ pub mod plot;
 pub mod poisson;
 pub mod reference;
 pub mod scene;
+#[cfg(test)]
+mod scratch;
 pub mod solver;
 pub mod study;
 pub mod threads;

@@ -422,11 +422,11 @@ impl Measurement {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::scratch::Scratch;
 
     #[test]
     fn a_reference_is_read_by_column_and_interpolated() {
-        let dir = std::env::temp_dir().join("mpsph_measure_ref");
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = Scratch::new("measure-ref");
         let f = dir.join("r.csv");
         std::fs::write(&f, "# SOURCE: a test\nt_s,a,b\n0.0,0.0,5.0\n1.0,2.0,6.0\n2.0,4.0,7.0\n").unwrap();
         let s = load_reference(&f, "a").unwrap();

@@ -145,13 +145,7 @@ fn sync_folder(path: &Path) {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn scratch(name: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("mpsph-atomic-{}-{}", name, std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        d
-    }
+    use crate::scratch::Scratch;
 
     fn names(dir: &Path) -> Vec<String> {
         let mut v: Vec<String> = std::fs::read_dir(dir)
@@ -164,7 +158,7 @@ mod tests {
 
     #[test]
     fn write_atomic_replaces_and_leaves_no_temporary() {
-        let d = scratch("replace");
+        let d = Scratch::new("atomic-replace");
         let p = d.join("a.txt");
         write_atomic(&p, b"one").unwrap();
         write_atomic(&p, b"two").unwrap();
@@ -174,7 +168,7 @@ mod tests {
 
     #[test]
     fn an_uncommitted_file_leaves_the_old_one() {
-        let d = scratch("abandon");
+        let d = Scratch::new("atomic-abandon");
         let p = d.join("a.txt");
         write_atomic(&p, b"old").unwrap();
         {
@@ -188,7 +182,7 @@ mod tests {
 
     #[test]
     fn copy_of_appends() {
-        let d = scratch("append");
+        let d = Scratch::new("atomic-append");
         let p = d.join("a.csv");
         write_atomic(&p, b"h\n").unwrap();
         let mut f = AtomicFile::copy_of(&p).unwrap();
@@ -200,7 +194,7 @@ mod tests {
 
     #[test]
     fn temporaries_are_recognised() {
-        let d = scratch("names");
+        let d = Scratch::new("atomic-names");
         let t = temporary_path(&d.join("frame_000001.vtu")).unwrap();
         assert!(is_temporary_name(&t.file_name().unwrap().to_string_lossy()));
         assert!(!is_temporary_name("frame_000001.vtu"));

@@ -152,16 +152,12 @@ pub fn is_run_file(name: &str) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn scratch(name: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("mpsph-folder-{}-{}", name, std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        d
-    }
+    use crate::scratch::Scratch;
 
     #[test]
     fn missing_or_empty_folders_are_taken() {
-        let d = scratch("fresh").join("deep");
+        let dir = Scratch::unmade("folder-fresh");
+        let d = dir.join("deep");
         let f = OutputFolder::create(&d, false).unwrap();
         assert!(d.is_dir());
         assert_eq!(f.frame_path(3), d.join("frame_000003.vtu"));
@@ -171,7 +167,7 @@ mod tests {
 
     #[test]
     fn a_non_empty_folder_needs_force() {
-        let d = scratch("refuse");
+        let d = Scratch::unmade("folder-refuse");
         std::fs::create_dir_all(&d).unwrap();
         std::fs::write(d.join("summary.json"), "{}").unwrap();
         let e = OutputFolder::create(&d, false).unwrap_err().to_string();
@@ -184,7 +180,7 @@ mod tests {
 
     #[test]
     fn force_removes_only_run_files() {
-        let d = scratch("force");
+        let d = Scratch::unmade("folder-force");
         std::fs::create_dir_all(d.join("sub")).unwrap();
         let run = [
             "frame_000000.vtu",
@@ -226,7 +222,7 @@ mod tests {
 
     #[test]
     fn a_file_in_place_of_the_folder_is_an_error() {
-        let d = scratch("file");
+        let d = Scratch::unmade("folder-file");
         std::fs::create_dir_all(&d).unwrap();
         let p = d.join("out");
         std::fs::write(&p, "x").unwrap();

@@ -73,11 +73,11 @@ mod tests {
     use crate::geometry::Vec3;
     use crate::output::vtu::read_vtu;
     use crate::particles::Kind;
+    use crate::scratch::Scratch;
 
     #[test]
     fn frames_are_numbered_and_indexed() {
-        let d = std::env::temp_dir().join(format!("mpsph-frames-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
+        let d = Scratch::unmade("frames");
         let folder = OutputFolder::create(&d, false).unwrap();
         let mut frames = Frames::new(&folder);
         let mut p = Particles::default();
@@ -98,8 +98,7 @@ mod tests {
 
     #[test]
     fn a_frame_in_pieces_reads_back_as_one_in_id_order() {
-        let d = std::env::temp_dir().join(format!("mpsph-pieces-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
+        let d = Scratch::unmade("pieces");
         let folder = OutputFolder::create(&d, false).unwrap();
         let mut frames = Frames::new(&folder);
         let mut whole = Particles::default();

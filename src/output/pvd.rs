@@ -121,17 +121,12 @@ fn unescape(s: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn scratch(name: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("mpsph-pvd-{}-{}", name, std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        d
-    }
+    use crate::scratch::Scratch;
 
     #[test]
     fn each_push_rewrites_a_complete_index() {
-        let path = scratch("push").join("frames.pvd");
+        let dir = Scratch::new("pvd-push");
+        let path = dir.join("frames.pvd");
         let mut pvd = Pvd::new(&path);
         assert!(!path.exists());
         pvd.push(0.0, "frame_000000.vtu").unwrap();
@@ -151,7 +146,8 @@ mod tests {
 
     #[test]
     fn names_are_escaped() {
-        let path = scratch("escape").join("frames.pvd");
+        let dir = Scratch::new("pvd-escape");
+        let path = dir.join("frames.pvd");
         let mut pvd = Pvd::new(&path);
         pvd.push(1.0, "a&b \"c\".vtu").unwrap();
         assert!(std::fs::read_to_string(&path)
@@ -162,7 +158,8 @@ mod tests {
 
     #[test]
     fn time_going_back_or_nan_is_refused() {
-        let path = scratch("order").join("frames.pvd");
+        let dir = Scratch::new("pvd-order");
+        let path = dir.join("frames.pvd");
         let mut pvd = Pvd::new(&path);
         pvd.push(1.0, "a.vtu").unwrap();
         let e = pvd.push(0.5, "b.vtu").unwrap_err().to_string();
@@ -176,7 +173,8 @@ mod tests {
 
     #[test]
     fn truncate_after_drops_later_frames() {
-        let path = scratch("truncate").join("frames.pvd");
+        let dir = Scratch::new("pvd-truncate");
+        let path = dir.join("frames.pvd");
         let mut pvd = Pvd::new(&path);
         for k in 0..4 {
             pvd.push(k as f64, &format!("f{k}.vtu")).unwrap();

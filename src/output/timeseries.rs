@@ -247,17 +247,12 @@ fn quote(s: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn scratch(name: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("mpsph-csv-{}-{}", name, std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        d
-    }
+    use crate::scratch::Scratch;
 
     #[test]
     fn header_then_rows() {
-        let path = scratch("rows").join("timeseries.csv");
+        let dir = Scratch::new("csv-rows");
+        let path = dir.join("timeseries.csv");
         let mut ts = TimeSeries::create(&path, &columns_with(&["e_kin"]))
             .unwrap()
             .flush_interval(Duration::ZERO);
@@ -290,7 +285,8 @@ mod tests {
 
     #[test]
     fn rows_wait_for_the_flush_interval_and_drop_flushes() {
-        let path = scratch("throttle").join("ts.csv");
+        let dir = Scratch::new("csv-throttle");
+        let path = dir.join("ts.csv");
         let mut ts = TimeSeries::create(&path, &["t"])
             .unwrap()
             .flush_interval(Duration::from_secs(3600));
@@ -308,7 +304,7 @@ mod tests {
 
     #[test]
     fn wrong_width_and_bad_headers_are_refused() {
-        let d = scratch("width");
+        let d = Scratch::new("csv-width");
         let mut ts = TimeSeries::create(&d.join("ts.csv"), &["a", "b"]).unwrap();
         let e = ts.row(&[1.0.into()]).unwrap_err().to_string();
         assert!(e.contains("ts.csv") && e.contains("1 values for 2 columns"), "{e}");
@@ -319,7 +315,8 @@ mod tests {
 
     #[test]
     fn strings_are_quoted() {
-        let path = scratch("quote").join("ts.csv");
+        let dir = Scratch::new("csv-quote");
+        let path = dir.join("ts.csv");
         let mut ts = TimeSeries::create(&path, &["note", "x,y"]).unwrap();
         ts.row(&["say \"hi\", twice".into(), 1.into()]).unwrap();
         ts.finish().unwrap();
@@ -331,9 +328,8 @@ mod tests {
 
     #[test]
     fn every_selects_steps() {
-        let ts = TimeSeries::create(&scratch("every").join("ts.csv"), &["t"])
-            .unwrap()
-            .every(10);
+        let dir = Scratch::new("csv-every");
+        let ts = TimeSeries::create(&dir.join("ts.csv"), &["t"]).unwrap().every(10);
         assert!(ts.due(0) && ts.due(20) && !ts.due(5));
     }
 

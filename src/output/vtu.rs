@@ -438,6 +438,7 @@ fn attribute<'a>(tag: &'a str, name: &str) -> Option<&'a str> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::scratch::Scratch;
 
     fn sample() -> Particles {
         let mut p = Particles::default();
@@ -451,16 +452,10 @@ mod tests {
         p
     }
 
-    fn scratch(name: &str) -> std::path::PathBuf {
-        let d = std::env::temp_dir().join(format!("mpsph-vtu-{}-{}", name, std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        d
-    }
-
     #[test]
     fn round_trip() {
-        let path = scratch("round").join("frame.vtu");
+        let dir = Scratch::new("vtu-round");
+        let path = dir.join("frame.vtu");
         let p = sample();
         write_vtu(&path, &p, 0.125, 42).unwrap();
         let back = read_vtu(&path).unwrap();
@@ -476,7 +471,8 @@ mod tests {
 
     #[test]
     fn structure_and_byte_counts() {
-        let path = scratch("structure").join("frame.vtu");
+        let dir = Scratch::new("vtu-structure");
+        let path = dir.join("frame.vtu");
         write_vtu(&path, &sample(), 1.0, 1).unwrap();
         let bytes = std::fs::read(&path).unwrap();
         let text = String::from_utf8_lossy(&bytes);
@@ -506,14 +502,16 @@ mod tests {
 
     #[test]
     fn empty_particles_round_trip() {
-        let path = scratch("empty").join("frame.vtu");
+        let dir = Scratch::new("vtu-empty");
+        let path = dir.join("frame.vtu");
         write_vtu(&path, &Particles::default(), 0.0, 0).unwrap();
         assert_eq!(read_vtu(&path).unwrap().particles, Particles::default());
     }
 
     #[test]
     fn mismatched_lengths_are_refused() {
-        let path = scratch("lengths").join("frame.vtu");
+        let dir = Scratch::new("vtu-lengths");
+        let path = dir.join("frame.vtu");
         let mut p = sample();
         p.p.pop();
         let e = format!("{:#}", write_vtu(&path, &p, 0.0, 0).unwrap_err());
@@ -526,7 +524,8 @@ mod tests {
 
     #[test]
     fn a_truncated_file_is_an_error_naming_it() {
-        let path = scratch("truncated").join("frame.vtu");
+        let dir = Scratch::new("vtu-truncated");
+        let path = dir.join("frame.vtu");
         write_vtu(&path, &sample(), 0.0, 0).unwrap();
         let bytes = std::fs::read(&path).unwrap();
         std::fs::write(&path, &bytes[..bytes.len() - 60]).unwrap();

@@ -565,6 +565,7 @@ impl Geometry {
 mod tests {
     use super::*;
     use crate::scene::config::Axis;
+    use crate::scratch::Scratch;
 
     fn geometry(d: usize, l0: f64, fluid: Vec<Shape>) -> Geometry {
         Geometry {
@@ -812,8 +813,7 @@ mod tests {
 
     #[test]
     fn a_closed_mesh_fills_as_its_box_and_an_open_one_is_refused() {
-        let dir = std::env::temp_dir().join("mpsph_mesh_test");
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = Scratch::new("mesh");
         let (lo, hi) = ([0.1f32, 0.1, 0.05], [0.3f32, 0.2, 0.25]);
         let tris = box_triangles(lo, hi);
         let file = dir.join("box.stl");
