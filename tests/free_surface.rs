@@ -208,14 +208,21 @@ fn the_integral_normalisation_runs_on_the_dam_break() {
     let (s, dir) = built_in("integral", &["--weight", "cubic", "--end", "0.2"], &[]);
     assert_eq!(s["status"], "finished", "{s}");
     assert!((s["time"].as_f64().unwrap() - 0.2).abs() < 1e-9, "{s}");
-    let csv = std::fs::read_to_string(dir.join("timeseries.csv")).unwrap();
-    let mut lines = csv.lines();
-    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = head.iter().position(|h| *h == "free_surface").unwrap();
-    let first: usize = lines.next().unwrap().split(',').nth(col).unwrap().parse().unwrap();
-    let fluid = s["fluid_particles"].as_u64().unwrap() as usize;
-    // The column's outline: its top and right side, 20 + 40 particles, and the dry walls above.
-    assert!(first < fluid / 4, "{first} of {fluid} particles free-surface at step 1");
+    // The first step (Δt 0.0136 s) is longer than the frame interval (0.01 s): frame 1 is step 1.
+    let first = read_vtu(&dir.join("frame_000001.vtu")).unwrap();
+    assert_eq!(first.step, 1);
+    let p = &first.particles;
+    let free = (0..p.len())
+        .filter(|&i| p.kind[i] == mpsph::particles::Kind::Fluid && p.free_surface[i])
+        .count();
+    // The column (20 × 40 particles at a/20) has an outline of its top row
+    // and its right side, 20 + 40 − 1 particles; a misread n0 would free the
+    // rows below it too (a second layer: twice as many) or the whole column.
+    let outline = 20 + 40 - 1;
+    assert!(
+        (outline..2 * outline).contains(&free),
+        "{free} fluid particles free-surface at step 1; the outline has {outline}"
+    );
 }
 
 #[test]
