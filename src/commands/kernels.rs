@@ -43,24 +43,28 @@ pub fn run(args: &KernelsArgs) -> anyhow::Result<()> {
     if !(args.re.is_finite() && args.re > 0.0) {
         bail!("--re must be a positive number of lattice spacings, not {}", args.re);
     }
-    let (weight, kernel) = match (&args.weight, &args.kernel) {
-        (Some(name), None) => (Some(weight_by_name(name)?), None),
-        (None, Some(name)) => (None, Some(kernel_by_name(name, dim)?)),
+    let subject = match (&args.weight, &args.kernel) {
+        (Some(name), None) => Subject::Weight(weight_by_name(name)?),
+        (None, Some(name)) => Subject::Kernel(kernel_by_name(name, dim)?),
         _ => bail!("give exactly one of --weight NAME or --kernel NAME"),
     };
-    let stem = match (&weight, &kernel) {
-        (Some(w), _) => format!("weight_{}_{}d", w.name(), dim.d()),
-        (_, Some(k)) => format!("kernel_{}_{}d", k.name(), dim.d()),
-        _ => unreachable!("one of the two is given"),
+    let stem = match &subject {
+        Subject::Weight(w) => format!("weight_{}_{}d", w.name(), dim.d()),
+        Subject::Kernel(k) => format!("kernel_{}_{}d", k.name(), dim.d()),
     };
     let files = ["csv", "png"].map(|ext| args.out.join(format!("{stem}.{ext}")));
     super::keep_earlier(&files, args.force)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
-    match (weight, kernel) {
-        (Some(w), _) => run_weight(w.as_ref(), dim, args.re, &args.out, &stem),
-        (_, Some(k)) => run_kernel(k.as_ref(), dim, args.re, &args.out, &stem),
-        _ => unreachable!("one of the two is given"),
+    match subject {
+        Subject::Weight(w) => run_weight(w.as_ref(), dim, args.re, &args.out, &stem),
+        Subject::Kernel(k) => run_kernel(k.as_ref(), dim, args.re, &args.out, &stem),
     }
+}
+
+/// What `mpsph kernels` tabulates: an MPS weight, or an SPH kernel and its weights.
+enum Subject {
+    Weight(Box<dyn Weight>),
+    Kernel(Box<dyn Kernel>),
 }
 
 /// `A_0`, `A_2`, and `n0`, `λ` both ways with their ratios, as printed.
