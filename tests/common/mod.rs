@@ -13,12 +13,20 @@ pub fn mpsph() -> Command {
 /// Runs and returns (success, stdout, stderr).
 pub fn run(cmd: &mut Command) -> (bool, String, String) {
     let Output { status, stdout, stderr } = cmd.output().expect("spawn mpsph");
-    (
-        status.success(),
-        String::from_utf8_lossy(&stdout).into_owned(),
-        String::from_utf8_lossy(&stderr).into_owned(),
-    )
+    let mut stderr = String::from_utf8_lossy(&stderr).into_owned();
+    if cmd.get_program() == "timeout" && status.code() == Some(124) {
+        // `timeout` exits 124 when it killed the command: say so, or the test shows no reason.
+        stderr.push_str(&format!(
+            "\n(killed by `timeout` after {MPIRUN_LIMIT_S} s: taken for a hang)"
+        ));
+    }
+    (status.success(), String::from_utf8_lossy(&stdout).into_owned(), stderr)
 }
+
+/// How long a test's `mpirun` may take before it is taken for a hang and
+/// killed: a guard, not a timing. The runs take seconds to a minute alone;
+/// 3 ranks beside the other tests on CI's 2 cores took over 120 s once.
+pub const MPIRUN_LIMIT_S: u32 = 600;
 
 /// A fresh folder under the target directory for one test's files.
 pub fn scratch(name: &str) -> PathBuf {
@@ -81,11 +89,11 @@ pub fn read_json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&s).unwrap_or_else(|e| panic!("parse {}: {e}", path.display()))
 }
 
-/// `timeout 120 mpirun -n ranks mpsph`, in the environment mpirun needs as
+/// `timeout MPIRUN_LIMIT_S mpirun -n ranks mpsph`, in the environment mpirun needs as
 /// root in a container (docs/PETSC.md).
 pub fn mpirun(ranks: usize) -> Command {
     let mut c = Command::new("timeout");
-    c.args(["120", "mpirun"]);
+    c.args([MPIRUN_LIMIT_S.to_string().as_str(), "mpirun"]);
     mpirun_setup(&mut c, ranks);
     c
 }
