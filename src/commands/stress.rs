@@ -185,6 +185,7 @@ fn scene_text(base: &str) -> Result<&'static str> {
         "closed_tank.toml" => include_str!("../../cases/closed_tank.toml"),
         "dam_break.toml" => include_str!("../../cases/dam_break.toml"),
         "lobovsky_h300.toml" => include_str!("../../cases/lobovsky_h300.toml"),
+        "marin.toml" => include_str!("../../cases/marin.toml"),
         _ => bail!("stress: no built-in scene {base}"),
     })
 }
@@ -674,6 +675,67 @@ fn violent_impact(out: &Path, quick: bool, rows: &mut Vec<Row>) -> Result<()> {
 }
 
 /// 10⁶ particles, a few steps: bytes per particle and AMG iterations per step.
+/// The MARIN dam break with a box (Kleefsman et al. 2005), 3D, from a start
+/// jittered by 1e-6 l0 (seed 3, none of the README's three): its end and its
+/// gauges must not hinge on round-off (README, MARIN). The criterion is the
+/// scene's target: to t = 6 s, every gauge within 10 % RMS of the column
+/// height, P1's arrival within 0.02 s. About 20 min on one core.
+fn marin_jittered(out: &Path, rows: &mut Vec<Row>) -> Result<()> {
+    let dir = out.join("marin_jittered");
+    let scene = marin_scene(&dir)?;
+    let c = run_child(&scene, &dir, &[])?;
+    let metric = |k: &str| c.metric(&["metrics", k]);
+    let gauges: Vec<Option<f64>> = ["H1", "H2", "H3", "H4"]
+        .iter()
+        .map(|g| metric(&format!("{g}_rms_error")))
+        .collect();
+    let arrival = metric("P1_arrival_error");
+    let end = c.metric(&["time"]);
+    let ended = c.ok && end.is_some_and(|t| t >= 6.0 * (1.0 - 1e-9));
+    let gauges_ok = gauges.iter().all(|g| g.is_some_and(|e| e <= 0.10));
+    let arrival_ok = arrival.is_some_and(|a| a.abs() <= 0.02);
+    let pct = |x: &Option<f64>| x.map_or("n/a".into(), |v| format!("{:.1} %", 1e2 * v));
+    rows.push(Row {
+        case: "marin_jittered".into(),
+        criterion: "a start jittered by 1e-6 l0 runs to t = 6 s; gauges H1–H4 within 10 % RMS of 0.55 m, P1 arrival within 0.02 s (Kleefsman et al. 2005)".into(),
+        measured: format!(
+            "to t = {} s; gauges {}; P1 arrival {} s off; P1 plateau {} Pa (exp. {}), P3 {} (exp. {}) {}",
+            f(end),
+            gauges.iter().map(pct).collect::<Vec<_>>().join(" / "),
+            f(arrival),
+            f(metric("P1_plateau")),
+            f(metric("P1_plateau_reference")),
+            f(metric("P3_plateau")),
+            f(metric("P3_plateau_reference")),
+            if c.ok { String::new() } else { c.diagnosis() }
+        ),
+        pass: ended && gauges_ok && arrival_ok && c.finite.is_ok(),
+        wall: c.wall,
+    });
+    Ok(())
+}
+
+/// `dir/scene.toml`: the shipped MARIN scene jittered (seed 3), with its
+/// references written beside it as in `cases/`.
+fn marin_scene(dir: &Path) -> Result<PathBuf> {
+    let scene = derive("marin.toml", &[], "\n[jitter]\namplitude = 1e-6\nseed = 3\n", dir)?;
+    let refs = dir.join("reference");
+    std::fs::create_dir_all(&refs).with_context(|| format!("cannot create {}", refs.display()))?;
+    for (name, text) in [
+        (
+            "dambreak3d_Kleefsman2005_MARIN_waterheights.csv",
+            include_str!("../../cases/reference/dambreak3d_Kleefsman2005_MARIN_waterheights.csv"),
+        ),
+        (
+            "dambreak3d_Kleefsman2005_MARIN_pressure.csv",
+            include_str!("../../cases/reference/dambreak3d_Kleefsman2005_MARIN_pressure.csv"),
+        ),
+    ] {
+        write_atomic(&refs.join(name), text.as_bytes())?;
+    }
+    Ok(scene)
+}
+
 fn high_resolution(out: &Path, rows: &mut Vec<Row>) -> Result<()> {
     let dir = out.join("hydrostatic_1e6");
     // 2 m × 0.5 m of water at l0 = 1 mm: 1,000,000 fluid particles.
@@ -762,6 +824,7 @@ pub fn run(args: &StressArgs) -> Result<()> {
     ];
     if !args.quick {
         cases.push(("high_resolution", |o, _, r| high_resolution(o, r)));
+        cases.push(("marin", |o, _, r| marin_jittered(o, r)));
     }
     for (name, case) in cases {
         if args.only.as_ref().is_some_and(|o| !name.contains(o.as_str())) {
@@ -799,6 +862,28 @@ pub fn run(args: &StressArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::scratch::Scratch;
+
+    #[test]
+    fn the_marin_case_loads_with_its_references_beside_it() {
+        let d = Scratch::unmade("stress-marin");
+        let scene = marin_scene(&d).unwrap();
+        let s = crate::scene::Scene::load(&scene).unwrap();
+        let j = s.jitter.as_ref().unwrap();
+        assert_eq!((j.amplitude, j.seed), (1e-6, 3));
+        // Every reference the scene names is where the run will read it.
+        let text = std::fs::read_to_string(&scene).unwrap();
+        let files: Vec<&str> = text
+            .split("file = \"")
+            .skip(1)
+            .map(|t| &t[..t.find('"').unwrap()])
+            .collect();
+        assert_eq!(files.len(), 6, "{files:?}");
+        for f in files {
+            let csv = std::fs::read_to_string(d.join(f)).unwrap();
+            assert!(csv.starts_with("# SOURCE"), "{f}");
+        }
+    }
 
     #[test]
     fn an_earlier_suite_is_kept_without_force() {
