@@ -674,12 +674,12 @@ fn violent_impact(out: &Path, quick: bool, rows: &mut Vec<Row>) -> Result<()> {
     Ok(())
 }
 
-/// 10⁶ particles, a few steps: bytes per particle and AMG iterations per step.
 /// The MARIN dam break with a box (Kleefsman et al. 2005), 3D, from a start
-/// jittered by 1e-6 l0 (seed 3, none of the README's three): its end and its
-/// gauges must not hinge on round-off (README, MARIN). The criterion is the
-/// scene's target: to t = 6 s, every gauge within 10 % RMS of the column
-/// height, P1's arrival within 0.02 s. About 20 min on one core.
+/// jittered by 1e-6 l0 (seed 3; the README's other starts are the shipped one
+/// and seeds 1 and 2): its end and its gauges must not hinge on round-off
+/// (README, MARIN). The criterion is the scene's target: to t = 6 s, every
+/// gauge within 10 % RMS of the column height, P1's arrival within 0.02 s.
+/// About 20 min on one core.
 fn marin_jittered(out: &Path, rows: &mut Vec<Row>) -> Result<()> {
     let dir = out.join("marin_jittered");
     let scene = marin_scene(&dir)?;
@@ -736,6 +736,7 @@ fn marin_scene(dir: &Path) -> Result<PathBuf> {
     Ok(scene)
 }
 
+/// 10⁶ particles, a few steps: bytes per particle and AMG iterations per step.
 fn high_resolution(out: &Path, rows: &mut Vec<Row>) -> Result<()> {
     let dir = out.join("hydrostatic_1e6");
     // 2 m × 0.5 m of water at l0 = 1 mm: 1,000,000 fluid particles.
