@@ -303,6 +303,7 @@ fn tick(v: f64) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::scratch::Scratch;
 
     #[test]
     fn ticks_are_short() {
@@ -315,15 +316,9 @@ mod tests {
 
     const PNG_SIGNATURE: [u8; 8] = [0x89, b'P', b'N', b'G', 0x0d, 0x0a, 0x1a, 0x0a];
 
-    fn temp_dir(tag: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("mpsph-plot-{tag}-{}", std::process::id()));
-        std::fs::create_dir_all(&d).unwrap();
-        d
-    }
-
     #[test]
     fn writes_a_png_linear_and_log() {
-        let dir = temp_dir("png");
+        let dir = Scratch::new("plot-png");
         let s = vec![
             Series {
                 label: "q²".into(),
@@ -345,12 +340,11 @@ mod tests {
             assert!(bytes.len() > 5_000, "{} bytes", bytes.len());
             assert!(!temporary_name(&p).unwrap().exists());
         }
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
     fn nothing_plottable_is_an_error() {
-        let dir = temp_dir("empty");
+        let dir = Scratch::new("plot-empty");
         let p = dir.join("empty.png");
         let s = [Series {
             label: "x".into(),
@@ -360,6 +354,5 @@ mod tests {
         let e = line_plot(&p, "t", "x", "y", &s, true, true).unwrap_err();
         assert!(e.to_string().contains("no plottable point"), "{e}");
         assert!(!p.exists());
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -260,6 +260,7 @@ fn plot_series(samples: &[Sample], pick: usize) -> Vec<Series> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::scratch::Scratch;
 
     fn args(out: PathBuf) -> ConsistencyArgs {
         ConsistencyArgs {
@@ -277,9 +278,8 @@ mod tests {
 
     #[test]
     fn run_writes_csv_markdown_and_plots() {
-        let out = std::env::temp_dir().join(format!("mpsph-consistency-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&out);
-        run(&args(out.clone())).unwrap();
+        let out = Scratch::unmade("consistency");
+        run(&args(out.to_path_buf())).unwrap();
         let stem = out.join("consistency_koshizuka_2d_lattice");
         let csv = std::fs::read_to_string(stem.with_extension("csv")).unwrap();
         // Header and 2 ratios × 2 jitters × 3 sizes.
@@ -295,7 +295,7 @@ mod tests {
             assert!(out.join(format!("consistency_koshizuka_2d_lattice_{op}.png")).is_file());
         }
         // A second study keeps the first one's files unless given --force.
-        let mut again = args(out.clone());
+        let mut again = args(out.to_path_buf());
         again.seed = 2;
         let e = run(&again).unwrap_err().to_string();
         assert!(
@@ -306,7 +306,6 @@ mod tests {
         again.force = true;
         run(&again).unwrap();
         assert_ne!(std::fs::read_to_string(stem.with_extension("csv")).unwrap(), csv);
-        std::fs::remove_dir_all(&out).unwrap();
     }
 
     #[test]

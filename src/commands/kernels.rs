@@ -197,12 +197,7 @@ fn plot(out: &Path, stem: &str, title: &str, series: &[Series]) -> anyhow::Resul
 mod tests {
     use super::*;
     use crate::kernels::Koshizuka;
-
-    fn temp_dir(tag: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("mpsph-kernels-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        d
-    }
+    use crate::scratch::Scratch;
 
     #[test]
     fn report_shows_lattice_against_integral() {
@@ -217,13 +212,13 @@ mod tests {
 
     #[test]
     fn run_writes_csv_and_png_for_weight_and_kernel() {
-        let dir = temp_dir("run");
+        let dir = Scratch::unmade("kernels-run");
         let weight = KernelsArgs {
             weight: Some("koshizuka".into()),
             kernel: None,
             dim: 2,
             re: 2.1,
-            out: dir.clone(),
+            out: dir.to_path_buf(),
             force: false,
         };
         run(&weight).unwrap();
@@ -232,7 +227,7 @@ mod tests {
             kernel: Some("wendland_c2".into()),
             dim: 3,
             re: 3.1,
-            out: dir.clone(),
+            out: dir.to_path_buf(),
             force: false,
         };
         run(&kernel).unwrap();
@@ -261,18 +256,17 @@ mod tests {
         assert!(e.contains("weight_koshizuka_2d.csv") && e.contains("--force"), "{e}");
         assert_eq!(std::fs::read(dir.join("weight_koshizuka_2d.csv")).unwrap(), before);
         run(&KernelsArgs { force: true, ..again }).unwrap();
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
     fn bad_arguments_are_errors() {
-        let dir = temp_dir("bad");
+        let dir = Scratch::unmade("kernels-bad");
         let a = KernelsArgs {
             weight: Some("nope".into()),
             kernel: None,
             dim: 2,
             re: 2.1,
-            out: dir.clone(),
+            out: dir.to_path_buf(),
             force: false,
         };
         assert!(run(&a).unwrap_err().to_string().contains("koshizuka"));
@@ -281,7 +275,7 @@ mod tests {
             kernel: None,
             dim: 4,
             re: 2.1,
-            out: dir.clone(),
+            out: dir.to_path_buf(),
             force: false,
         };
         assert!(run(&a).unwrap_err().to_string().contains("--dim"));
@@ -290,10 +284,9 @@ mod tests {
             kernel: None,
             dim: 2,
             re: 2.1,
-            out: dir.clone(),
+            out: dir.to_path_buf(),
             force: false,
         };
         assert!(run(&a).is_err());
-        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -888,12 +888,11 @@ mod tests {
 
     #[test]
     fn an_earlier_suite_is_kept_without_force() {
-        let d = std::env::temp_dir().join(format!("mpsph-stress-earlier-{}", std::process::id()));
-        std::fs::create_dir_all(&d).unwrap();
+        let d = Scratch::new("stress-earlier");
         std::fs::write(d.join("stress.csv"), "case,pass\n").unwrap();
         let args = StressArgs {
             quick: true,
-            out: d.clone(),
+            out: d.to_path_buf(),
             only: Some("no case has this name".into()),
             force: false,
         };
@@ -905,13 +904,11 @@ mod tests {
         assert_eq!(std::fs::read_to_string(d.join("stress.csv")).unwrap(), "case,pass\n");
         // With --force the (here empty) selection runs.
         run(&StressArgs { force: true, ..args }).unwrap();
-        let _ = std::fs::remove_dir_all(&d);
     }
 
     #[test]
     fn non_finite_csv_fields_are_found() {
-        let d = std::env::temp_dir().join(format!("mpsph-stress-finite-{}", std::process::id()));
-        std::fs::create_dir_all(&d).unwrap();
+        let d = Scratch::new("stress-finite");
         std::fs::write(d.join("timeseries.csv"), "step,t,reason\n1,0.1,KSP_CONVERGED_RTOL\n").unwrap();
         assert!(outputs_finite(&d).is_ok());
         for bad in ["NaN", "inf", "-inf"] {
@@ -919,15 +916,13 @@ mod tests {
             let e = outputs_finite(&d).unwrap_err();
             assert!(e.contains("line 3"), "{e}");
         }
-        std::fs::remove_dir_all(&d).unwrap();
     }
 
     #[test]
     fn a_nan_in_a_frame_is_found() {
         use crate::geometry::Vec3;
         use crate::particles::{Kind, Particles};
-        let d = std::env::temp_dir().join(format!("mpsph-stress-vtu-{}", std::process::id()));
-        std::fs::create_dir_all(&d).unwrap();
+        let d = Scratch::new("stress-vtu");
         let mut p = Particles::default();
         p.push(Kind::Fluid, Vec3::new(0.1, 0.2, 0.0), Vec3::zeros());
         crate::output::write_vtu(&d.join("frame_000000.vtu"), &p, 0.0, 0).unwrap();
@@ -936,7 +931,6 @@ mod tests {
         crate::output::write_vtu(&d.join("frame_000001.vtu"), &p, 0.1, 1).unwrap();
         let e = outputs_finite(&d).unwrap_err();
         assert!(e.contains("frame_000001.vtu"), "{e}");
-        std::fs::remove_dir_all(&d).unwrap();
     }
 
     #[test]

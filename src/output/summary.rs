@@ -98,6 +98,7 @@ fn flatten(out: &mut String, key: &str, v: &Value) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::scratch::Scratch;
 
     fn sample() -> Summary {
         let mut s = Summary::new();
@@ -112,7 +113,8 @@ mod tests {
 
     #[test]
     fn json_keeps_insertion_order_and_parses() {
-        let path = std::env::temp_dir().join(format!("mpsph-summary-{}.json", std::process::id()));
+        let dir = Scratch::new("summary");
+        let path = dir.join("summary.json");
         let s = sample();
         s.write(&path).unwrap();
         let text = std::fs::read_to_string(&path).unwrap();
@@ -125,7 +127,6 @@ mod tests {
         assert_eq!(v["ksp"]["its_mean"], 12.5);
         assert_eq!(v["frames"][2], 2);
         assert_eq!(v.as_object().unwrap().len(), 5);
-        std::fs::remove_file(&path).unwrap();
     }
 
     #[test]
