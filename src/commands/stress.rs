@@ -677,12 +677,13 @@ fn violent_impact(out: &Path, quick: bool, rows: &mut Vec<Row>) -> Result<()> {
 /// The MARIN dam break with a box (Kleefsman et al. 2005), 3D, from a start
 /// jittered by 1e-6 l0 (seed 3; the README's other starts are the shipped one
 /// and seeds 1 and 2): its end and its gauges must not hinge on round-off
-/// (README, MARIN). The criterion is the scene's target: to t = 6 s, every
+/// (README, MARIN). The criterion is the scene's target: to its end (6 s), every
 /// gauge within 10 % RMS of the column height, P1's arrival within 0.02 s.
 /// About 20 min on one core.
 fn marin_jittered(out: &Path, rows: &mut Vec<Row>) -> Result<()> {
     let dir = out.join("marin_jittered");
     let scene = marin_scene(&dir)?;
+    let t_end = crate::scene::Scene::load(&scene)?.time.end;
     let c = run_child(&scene, &dir, &[])?;
     let metric = |k: &str| c.metric(&["metrics", k]);
     let gauges: Vec<Option<f64>> = ["H1", "H2", "H3", "H4"]
@@ -691,7 +692,7 @@ fn marin_jittered(out: &Path, rows: &mut Vec<Row>) -> Result<()> {
         .collect();
     let arrival = metric("P1_arrival_error");
     let end = c.metric(&["time"]);
-    let ended = c.ok && end.is_some_and(|t| t >= 6.0 * (1.0 - 1e-9));
+    let ended = c.ok && end.is_some_and(|t| t >= t_end * (1.0 - 1e-9));
     let gauges_ok = gauges.iter().all(|g| g.is_some_and(|e| e <= 0.10));
     let arrival_ok = arrival.is_some_and(|a| a.abs() <= 0.02);
     let pct = |x: &Option<f64>| x.map_or("n/a".into(), |v| format!("{:.1} %", 1e2 * v));
