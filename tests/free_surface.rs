@@ -281,3 +281,43 @@ fn the_fluid_at_the_back_wall_falls_while_the_column_drains() {
     }
     assert!(frames >= 20, "{frames} frames from t = 0.2 s");
 }
+
+/// `pressure.clamp_negative` (the MARIN scene's; Koshizuka's textbook):
+/// `P = max(Π, −ρ g·x) + ρ g·x` is exactly ≥ 0 in floating point (`−h + h`
+/// is 0, and a sum above 0 rounds to ≥ 0), so no fluid particle of any frame
+/// shows a negative pressure, over the dam break's first 0.1 s at a/20. The
+/// same run without it has negative pressures in the fluid (down to −0.4 kPa,
+/// at t = 0.06 s): the check sees what the option does.
+#[test]
+fn clamped_negative_pressures_never_reach_the_fluid() {
+    let min_fluid_pressure = |tag: &str, scene: &Path| {
+        let dir = scratch(tag);
+        let (ok, o, e) = run(mpsph()
+            .arg("run")
+            .arg(scene)
+            .args(["--quiet", "--spacing", A20, "--end", "0.1", "--out"])
+            .arg(&dir));
+        assert!(ok, "{o}\n{e}");
+        let pvd = mpsph::output::Pvd::read(&dir.join("frames.pvd")).unwrap();
+        assert!(pvd.entries().len() >= 10, "frames every 0.01 s to 0.1 s");
+        let mut least = f64::INFINITY;
+        for (_, file) in pvd.entries() {
+            let p = read_vtu(&dir.join(file)).unwrap().particles;
+            for i in 0..p.len() {
+                if p.kind[i] == mpsph::particles::Kind::Fluid {
+                    least = least.min(p.p[i]);
+                }
+            }
+        }
+        least
+    };
+    let clamped = shipped_scene_with("dam_break", "pressure", "clamp_negative = true", "clamp_on");
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("cases/dam_break.toml");
+    let on = min_fluid_pressure("clamp_on_run", &clamped);
+    let off = min_fluid_pressure("clamp_off_run", &shipped);
+    assert!(on >= 0.0, "least fluid pressure with the clamp: {on} Pa");
+    assert!(
+        off < -1.0,
+        "least fluid pressure without it: {off} Pa (the check would see nothing)"
+    );
+}

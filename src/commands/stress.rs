@@ -675,8 +675,9 @@ fn violent_impact(out: &Path, quick: bool, rows: &mut Vec<Row>) -> Result<()> {
 }
 
 /// The MARIN dam break with a box (Kleefsman et al. 2005), 3D, from a start
-/// jittered by 1e-6 l0 (seed 3; the README's other starts are the shipped one
-/// and seeds 1 and 2): its end and its gauges must not hinge on round-off
+/// jittered by 1e-6 l0 (seed 3, the start that blew up before negative pressures
+/// were clamped; the README's other starts are the shipped one and seeds 1, 2
+/// and 4): its end and its gauges must not hinge on round-off
 /// (README, MARIN). The criterion is the scene's target: to its end (6 s), every
 /// gauge within 10 % RMS of the column height, P1's arrival within 0.02 s.
 /// About 20 min on one core.
