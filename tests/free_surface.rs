@@ -282,12 +282,13 @@ fn the_fluid_at_the_back_wall_falls_while_the_column_drains() {
     assert!(frames >= 20, "{frames} frames from t = 0.2 s");
 }
 
-/// `pressure.clamp_negative` (the MARIN scene's; Koshizuka's textbook):
-/// `P = max(Π, −ρ g·x) + ρ g·x` is exactly ≥ 0 in floating point (`−h + h`
-/// is 0, and a sum above 0 rounds to ≥ 0), so no fluid particle of any frame
-/// shows a negative pressure, over the dam break's first 0.1 s at a/20. The
-/// same run without it has negative pressures in the fluid (down to −0.4 kPa,
-/// at t = 0.06 s): the check sees what the option does.
+/// `pressure.clamp_negative` (the MARIN scene's; Koshizuka's textbook): the
+/// pressure the gradient and the frames take is `P = max(Π, −ρ g·x) + ρ g·x`,
+/// exactly ≥ 0 in floating point (`−h + h` is 0, and a sum above 0 rounds to
+/// ≥ 0), so no fluid particle of any frame of the dam break's first 0.1 s at
+/// a/20 shows a negative pressure: the scene key reaches the step. The same
+/// run without it has negative pressures in the fluid (down to −0.4 kPa, at
+/// t = 0.06 s): the check sees what the option does.
 #[test]
 fn clamped_negative_pressures_never_reach_the_fluid() {
     let min_fluid_pressure = |tag: &str, scene: &Path| {

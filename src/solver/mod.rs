@@ -754,8 +754,9 @@ impl<'s> Projection<'s> {
             .enumerate()
             .for_each(|(i, (pi, p))| {
                 let hydro = rho * g.dot(&x[i]);
-                if clamp {
-                    *pi = pi.max(-hydro);
+                // A comparison, not `max`: a NaN stays NaN for the failure check.
+                if clamp && *pi < -hydro {
+                    *pi = -hydro;
                 }
                 *p = *pi + hydro;
             });
