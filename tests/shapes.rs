@@ -381,3 +381,68 @@ fn three_d_refuses_what_is_two_d_only() {
     let e = mpsph::scene::Scene::parse("s.toml", &slab).unwrap_err().to_string();
     assert!(e.contains("case.reference.kind") && e.contains("2D"), "{e}");
 }
+
+/// The MARIN dam break with a box (`cases/marin.toml`, Kleefsman et al.
+/// 2005) as shipped, to t = 0.6 s: through the impact on the box. Checked
+/// against the README's claims for the whole run, which its first 0.6 s
+/// must meet too: every gauge within 10 % RMS of the column height over its
+/// window, and at most 1.0 % of the fluid particles with at most one fluid
+/// neighbour within 2 l0 in any frame. P1's arrival (45 ms late against a
+/// 20 ms target, README) is held only to what the physics allows: the front
+/// reaches the box, and not before the frictionless dam-break front of
+/// Ritter (1892), which runs at 2√(gH), could.
+#[test]
+fn the_marin_dam_break_reaches_the_box_and_holds_together() {
+    let out = run_scene("marin", &case("marin.toml"), &["--end", "0.6"]);
+    let s = read_json(&out.join("summary.json"));
+    assert_eq!(s["status"], "finished", "{s}");
+    for gauge in ["H1", "H2", "H3", "H4"] {
+        let e = number(&s, &format!("{gauge}_rms_error"));
+        assert!(e <= 0.10, "{gauge}: RMS error {e} of the column height");
+    }
+    let (g, h) = (9.81f64, 0.55);
+    // From the column's face (x = 1.992 m) to the box's (0.8245 m).
+    let ritter = (1.992 - 0.8245) / (2.0 * (g * h).sqrt());
+    let arrival = number(&s, "P1_arrival");
+    assert!(
+        arrival >= ritter,
+        "P1 at {arrival} s, before Ritter's front ({ritter} s)"
+    );
+    // Isolated fluid particles, frame by frame, on a grid of 2 l0 cells.
+    let r = 2.0 * 0.04025;
+    let pvd = mpsph::output::Pvd::read(&out.join("frames.pvd")).unwrap();
+    assert!(pvd.entries().len() >= 12, "frames every 0.05 s to 0.6 s");
+    for (t, file) in pvd.entries() {
+        let p = mpsph::output::read_vtu(&out.join(file)).unwrap().particles;
+        let fluid: Vec<_> = (0..p.len())
+            .filter(|&i| p.kind[i] == mpsph::particles::Kind::Fluid)
+            .map(|i| p.x[i])
+            .collect();
+        let cell = |x: &mpsph::geometry::Vec3| [0, 1, 2].map(|k| (x[k] / r).floor() as i64);
+        let mut grid = std::collections::HashMap::<[i64; 3], Vec<usize>>::new();
+        for (i, x) in fluid.iter().enumerate() {
+            grid.entry(cell(x)).or_default().push(i);
+        }
+        let isolated = fluid
+            .iter()
+            .enumerate()
+            .filter(|&(i, x)| {
+                let c = cell(x);
+                let mut near = 0;
+                for d in 0..27i64 {
+                    let key = [c[0] + d % 3 - 1, c[1] + d / 3 % 3 - 1, c[2] + d / 9 - 1];
+                    for &j in grid.get(&key).map_or(&[][..], |v| &v[..]) {
+                        near += usize::from(j != i && (fluid[j] - x).norm() < r);
+                    }
+                }
+                near <= 1
+            })
+            .count();
+        let share = isolated as f64 / fluid.len() as f64;
+        assert!(
+            share <= 0.010,
+            "t = {t} s: {isolated} of {} fluid particles isolated",
+            fluid.len()
+        );
+    }
+}
