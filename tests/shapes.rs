@@ -408,8 +408,16 @@ fn the_marin_dam_break_reaches_the_box_and_holds_together() {
         arrival >= ritter,
         "P1 at {arrival} s, before Ritter's front ({ritter} s)"
     );
-    // Isolated fluid particles, frame by frame, on a grid of 2 l0 cells.
-    let r = 2.0 * 0.04025;
+    // Isolated fluid particles, frame by frame: the spray count's search
+    // (`CellList::count_near`, radius 2 l0) over the tank, open above.
+    let tank = mpsph::geometry::Domain {
+        dim: mpsph::geometry::Dim::Three,
+        lo: mpsph::geometry::Vec3::new(0.0, -0.5, 0.0),
+        hi: mpsph::geometry::Vec3::new(3.22, 0.5, 1.0),
+        periodic: [false; 3],
+        open_above: true,
+    };
+    let mut cells = mpsph::neighbours::CellList::new(&tank, 2.0 * 0.04025).unwrap();
     let pvd = mpsph::output::Pvd::read(&out.join("frames.pvd")).unwrap();
     assert!(pvd.entries().len() >= 12, "frames every 0.05 s to 0.6 s");
     for (t, file) in pvd.entries() {
@@ -418,25 +426,9 @@ fn the_marin_dam_break_reaches_the_box_and_holds_together() {
             .filter(|&i| p.kind[i] == mpsph::particles::Kind::Fluid)
             .map(|i| p.x[i])
             .collect();
-        let cell = |x: &mpsph::geometry::Vec3| [0, 1, 2].map(|k| (x[k] / r).floor() as i64);
-        let mut grid = std::collections::HashMap::<[i64; 3], Vec<usize>>::new();
-        for (i, x) in fluid.iter().enumerate() {
-            grid.entry(cell(x)).or_default().push(i);
-        }
-        let isolated = fluid
-            .iter()
-            .enumerate()
-            .filter(|&(i, x)| {
-                let c = cell(x);
-                let mut near = 0;
-                for d in 0..27i64 {
-                    let key = [c[0] + d % 3 - 1, c[1] + d / 3 % 3 - 1, c[2] + d / 9 - 1];
-                    for &j in grid.get(&key).map_or(&[][..], |v| &v[..]) {
-                        near += usize::from(j != i && (fluid[j] - x).norm() < r);
-                    }
-                }
-                near <= 1
-            })
+        cells.rebuild(&fluid).unwrap();
+        let isolated = (0..fluid.len())
+            .filter(|&i| cells.count_near(&fluid[i], i, 2) <= 1)
             .count();
         let share = isolated as f64 / fluid.len() as f64;
         assert!(
