@@ -409,15 +409,10 @@ fn the_marin_dam_break_reaches_the_box_and_holds_together() {
         "P1 at {arrival} s, before Ritter's front ({ritter} s)"
     );
     // Isolated fluid particles, frame by frame: the spray count's search
-    // (`CellList::count_near`, radius 2 l0) over the tank, open above.
-    let tank = mpsph::geometry::Domain {
-        dim: mpsph::geometry::Dim::Three,
-        lo: mpsph::geometry::Vec3::new(0.0, -0.5, 0.0),
-        hi: mpsph::geometry::Vec3::new(3.22, 0.5, 1.0),
-        periodic: [false; 3],
-        open_above: true,
-    };
-    let mut cells = mpsph::neighbours::CellList::new(&tank, 2.0 * 0.04025).unwrap();
+    // (`CellList::count_near`, radius 2 l0) over the run's own domain.
+    let scene = mpsph::scene::Scene::load(&case("marin.toml")).unwrap();
+    let tank = mpsph::scene::build(&scene).domain;
+    let mut cells = mpsph::neighbours::CellList::new(&tank, 2.0 * scene.spacing).unwrap();
     let pvd = mpsph::output::Pvd::read(&out.join("frames.pvd")).unwrap();
     assert!(pvd.entries().len() >= 12, "frames every 0.05 s to 0.6 s");
     for (t, file) in pvd.entries() {
