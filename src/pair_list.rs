@@ -111,6 +111,45 @@ impl Store {
         }
     }
 
+    /// The indices of the pairs of `range` that `keys` keeps, from its start
+    /// until `BATCH` are kept, into `xs`: how many, and where the scan stopped.
+    #[inline]
+    fn kept<K: Keys>(&self, range: Range<usize>, keys: &K, xs: &mut [usize; BATCH]) -> (usize, usize) {
+        let (mut m, mut x) = (0, range.start);
+        while x < range.end && m < BATCH {
+            let (i, j) = self.particles(x);
+            if keys.keep(i, j) {
+                xs[m] = x;
+                m += 1;
+            }
+            x += 1;
+        }
+        (m, x)
+    }
+
+    /// The pairs `xs` (at most `BATCH`) made in `buf`, as [`Store::batch`] makes them.
+    #[inline]
+    fn gather<'s>(&self, xs: &[usize], buf: &'s mut [Pair; BATCH], with_dx: bool) -> &'s [Pair] {
+        for (out, &x) in buf.iter_mut().zip(xs) {
+            *out = if with_dx {
+                self.get(x)
+            } else {
+                let (i, j) = self.particles(x);
+                Pair { i, j, ..NO_PAIR }
+            };
+        }
+        &buf[..xs.len()]
+    }
+
+    /// The particles `(i, j)` of pair `x`.
+    #[inline]
+    fn particles(&self, x: usize) -> (u32, u32) {
+        match self {
+            Store::Explicit(p) => (p[x].i, p[x].j),
+            Store::Compact { keys, .. } => (keys[x].i, keys[x].j),
+        }
+    }
+
     /// The pairs `range` (at most `BATCH`): the list's own slice, or made in
     /// `buf`, with `dx` zero unless `with_dx` (loops that read only `i, j`).
     #[inline]
@@ -177,6 +216,36 @@ const NO_PAIR: Pair = Pair {
     j: 0,
     dx: Vec3::new(0.0, 0.0, 0.0),
 };
+
+/// Which pairs a loop visits, told by their particles before anything else
+/// of the pair is read.
+trait Keys: Sync {
+    /// Every pair: the batches are the list's own ranges.
+    const ALL: bool;
+    fn keep(&self, i: u32, j: u32) -> bool;
+}
+
+/// Every pair.
+struct AllKeys;
+
+impl Keys for AllKeys {
+    const ALL: bool = true;
+    #[inline(always)]
+    fn keep(&self, _: u32, _: u32) -> bool {
+        true
+    }
+}
+
+/// The pairs `(i, j)` where the function is true.
+struct KeysWhere<F>(F);
+
+impl<F: Fn(u32, u32) -> bool + Sync> Keys for KeysWhere<F> {
+    const ALL: bool = false;
+    #[inline(always)]
+    fn keep(&self, i: u32, j: u32) -> bool {
+        (self.0)(i, j)
+    }
+}
 
 /// Pairs with the strips they were emitted in.
 #[derive(Clone, Debug, Default)]
@@ -591,12 +660,26 @@ impl<'a> PairView<'a> {
     fn combined_loop<T: Send + Sync + Copy>(
         &self,
         out: &mut [T],
+        sum: (T, impl Fn(&mut T, T) + Sync),
+        pre: impl Fn(&[Pair], &mut [f64]) + Sync,
+        f: impl Fn(&Pair, f64, bool, &mut T, &mut T) + Sync,
+    ) {
+        self.combined_loop_of(&AllKeys, true, out, sum, pre, f);
+    }
+
+    /// `combined_loop` over the pairs that `keys` keeps, their `dx` zero
+    /// unless `with_dx`.
+    fn combined_loop_of<K: Keys, T: Send + Sync + Copy>(
+        &self,
+        keys: &K,
+        with_dx: bool,
+        out: &mut [T],
         (identity, combine): (T, impl Fn(&mut T, T) + Sync),
         pre: impl Fn(&[Pair], &mut [f64]) + Sync,
         f: impl Fn(&Pair, f64, bool, &mut T, &mut T) + Sync,
     ) {
         if self.list.strip_of.is_empty() {
-            self.split_loop(out, [&mut [], &mut []], pre, f);
+            self.split_loop_of(keys, with_dx, out, [&mut [], &mut []], pre, f);
             return;
         }
         let n = out.len();
@@ -625,7 +708,7 @@ impl<'a> PairView<'a> {
         // SAFETY: every slot now holds a T; T is Copy, so nothing is dropped.
         let slots = unsafe { std::slice::from_raw_parts_mut(slots.as_mut_ptr() as *mut T, slots_len) };
         let (next, wrap) = slots.split_at_mut(n);
-        self.split_loop(out, [next, wrap], pre, f);
+        self.split_loop_of(keys, with_dx, out, [next, wrap], pre, f);
         let (next, wrap) = (&*next, &*wrap);
         par_for_each(out, |i, o| {
             for s in self.spilled(i, next, wrap) {
@@ -646,6 +729,37 @@ impl<'a> PairView<'a> {
     ) {
         let f = nonzero(move |p, k, _, a, b| f(p, k, a, b));
         self.combined_loop(out, (identity, combine), batch_of(c, which), f);
+    }
+
+    /// As `for_each_weighted_pair`, over the pairs `(i, j)` where `keep(i, j)`:
+    /// the others are passed over before their positions are read (a sum
+    /// wanted at a few particles). A particle all of whose pairs are kept gets
+    /// the bits of `for_each_weighted_pair`.
+    pub fn for_each_weighted_pair_where<T: Send + Sync + Copy, C: PairCoefficients + ?Sized>(
+        &self,
+        (c, which): (&C, Radial),
+        keep: impl Fn(u32, u32) -> bool + Sync,
+        out: &mut [T],
+        (identity, combine): (T, impl Fn(&mut T, T) + Sync),
+        f: impl Fn(&Pair, f64, &mut T, &mut T) + Sync,
+    ) {
+        let f = nonzero(move |p, k, _, a, b| f(p, k, a, b));
+        self.combined_loop_of(&KeysWhere(keep), true, out, (identity, combine), batch_of(c, which), f);
+    }
+
+    /// As `for_each_pair`, for a loop that reads only the particles `i, j`
+    /// of each pair, over the pairs where `keep(i, j)` (the others are passed
+    /// over): `f(i, j, a, b)`.
+    pub fn for_each_key_where<T: Send + Sync + Copy>(
+        &self,
+        keep: impl Fn(u32, u32) -> bool + Sync,
+        out: &mut [T],
+        (identity, combine): (T, impl Fn(&mut T, T) + Sync),
+        f: impl Fn(u32, u32, &mut T, &mut T) + Sync,
+    ) {
+        let pre = |_: &[Pair], _: &mut [f64]| {};
+        let f = move |p: &Pair, _, _, a: &mut T, b: &mut T| f(p.i, p.j, a, b);
+        self.combined_loop_of(&KeysWhere(keep), false, out, (identity, combine), pre, f);
     }
 
     /// As `for_each_weighted_pair`, `f(pair, k, leads, a, b)` also told
@@ -761,6 +875,20 @@ impl<'a> PairView<'a> {
         pre: impl Fn(&[Pair], &mut [V]) + Sync,
         f: impl Fn(&Pair, V, bool, &mut T, &mut T) + Sync,
     ) {
+        self.split_loop_of(&AllKeys, with_dx, out, spills, pre, f);
+    }
+
+    /// `split_loop_as` over the pairs that `keys` keeps: each batch is the
+    /// next `BATCH` kept pairs of the strip, in list order.
+    fn split_loop_of<K: Keys, T: Send, V: Copy + Default>(
+        &self,
+        keys: &K,
+        with_dx: bool,
+        out: &mut [T],
+        spills: [&mut [T]; 2],
+        pre: impl Fn(&[Pair], &mut [V]) + Sync,
+        f: impl Fn(&Pair, V, bool, &mut T, &mut T) + Sync,
+    ) {
         let len = out.len();
         let [next, wrap] = spills;
         let wrap_len = self.wrap_len();
@@ -784,34 +912,49 @@ impl<'a> PairView<'a> {
             } else {
                 self.list.leads[k]
             };
+            let visit = |p: &Pair, v: V, x: usize| {
+                let (i, j) = (p.i as usize, p.j as usize);
+                assert!(i != j && i < len && j < len, "pair ({i}, {j}) of {len} particles");
+                let (ti, tj) = (self.target(k, i), self.target(k, j));
+                // SAFETY: i ≠ j, both in bounds of their arrays (asserted; a `Wrap`
+                // target is in the last strip, which has its slot of the second
+                // spill); no other task writes the same element of the same array
+                // (module comment, checked by `target`).
+                let at = |t: Target, i: usize| match t {
+                    Target::Wrap => self.list.wrap_slot[i] as usize,
+                    _ => i,
+                };
+                let (a, b) = unsafe {
+                    (
+                        &mut *views[ti as usize].0.add(at(ti, i)),
+                        &mut *views[tj as usize].0.add(at(tj, j)),
+                    )
+                };
+                f(p, v, x < lead_end, a, b);
+            };
             let mut values = [V::default(); BATCH];
             let mut buf = [NO_PAIR; BATCH];
-            for start in range.clone().step_by(BATCH) {
-                let batch = self
-                    .list
-                    .store
-                    .batch(start..(start + BATCH).min(range.end), &mut buf, with_dx);
-                let values = &mut values[..batch.len()];
-                pre(batch, values);
-                for ((p, &v), x) in batch.iter().zip(values.iter()).zip(start..) {
-                    let (i, j) = (p.i as usize, p.j as usize);
-                    assert!(i != j && i < len && j < len, "pair ({i}, {j}) of {len} particles");
-                    let (ti, tj) = (self.target(k, i), self.target(k, j));
-                    // SAFETY: i ≠ j, both in bounds of their arrays (asserted; a `Wrap`
-                    // target is in the last strip, which has its slot of the second
-                    // spill); no other task writes the same element of the same array
-                    // (module comment, checked by `target`).
-                    let at = |t: Target, i: usize| match t {
-                        Target::Wrap => self.list.wrap_slot[i] as usize,
-                        _ => i,
-                    };
-                    let (a, b) = unsafe {
-                        (
-                            &mut *views[ti as usize].0.add(at(ti, i)),
-                            &mut *views[tj as usize].0.add(at(tj, j)),
-                        )
-                    };
-                    f(p, v, x < lead_end, a, b);
+            let store = &self.list.store;
+            if K::ALL {
+                for start in range.clone().step_by(BATCH) {
+                    let batch = store.batch(start..(start + BATCH).min(range.end), &mut buf, with_dx);
+                    let values = &mut values[..batch.len()];
+                    pre(batch, values);
+                    for ((p, &v), x) in batch.iter().zip(values.iter()).zip(start..) {
+                        visit(p, v, x);
+                    }
+                }
+            } else {
+                let (mut xs, mut from) = ([0usize; BATCH], range.start);
+                while from < range.end {
+                    let (m, end) = store.kept(from..range.end, keys, &mut xs);
+                    let batch = store.gather(&xs[..m], &mut buf, with_dx);
+                    let values = &mut values[..m];
+                    pre(batch, values);
+                    for ((p, &v), &x) in batch.iter().zip(values.iter()).zip(&xs[..m]) {
+                        visit(p, v, x);
+                    }
+                    from = end;
                 }
             }
         };
@@ -1131,6 +1274,74 @@ mod tests {
                 .filter(|p| ops.lap_radial(p.r()) == 0.0 && ops.grad_radial(p.r()) != 0.0)
                 .count();
             assert!(only_grad > 0, "{dim:?}: no pair outside the Laplacian's support");
+        }
+    }
+
+    /// A loop over the pairs that a predicate keeps gives every particle all
+    /// of whose pairs it keeps the bits of the loop over every pair (the
+    /// spills too, and with the leading part's flag), and reaches no pair it
+    /// drops; the key loop likewise, with the pairs' particles alone.
+    #[test]
+    fn a_loop_over_kept_pairs_gives_their_particles_the_bits_of_the_whole_loop() {
+        use crate::kernels::Koshizuka;
+        use crate::operators::{MpsOperators, Normalisation};
+        for (dim, periodic, n, r) in [
+            (Dim::Two, [true, true, false], 20_000, 0.031),
+            (Dim::Two, [false, false, false], 500, 0.7), // one strip: the serial path
+            (Dim::Three, [true, true, true], 20_000, 0.08),
+        ] {
+            let (domain, x) = random_set(dim, periodic, n, 13);
+            let mut cells = CellList::new(&domain, r).unwrap();
+            let mut list = PairList::default();
+            cells.pair_list_leading(&x, &mut list, |i| i % 5 != 2).unwrap();
+            let ops = MpsOperators::with_normalisation(
+                std::sync::Arc::new(Koshizuka),
+                dim,
+                r,
+                r,
+                r / 3.1,
+                Normalisation::Lattice,
+            );
+            // A few particles, as a free surface is of a flow.
+            let at = |i: u32| i % 37 == 0;
+            let keep = |i: u32, j: u32| at(i) || at(j);
+            for view in [list.all(), list.leading()] {
+                let term = |p: &Pair| p.r() * 10f64.powi((p.j % 29) as i32 - 14);
+                let mut whole = vec![0.0; n];
+                view.for_each_weighted_pair((&ops, Radial::Grad), &mut whole, adding(), |p, k, a, b| {
+                    *a += term(p) * k;
+                    *b -= term(p) * k;
+                });
+                let mut kept = vec![0.0; n];
+                let dropped = std::sync::atomic::AtomicUsize::new(0);
+                view.for_each_weighted_pair_where((&ops, Radial::Grad), keep, &mut kept, adding(), |p, k, a, b| {
+                    if !keep(p.i, p.j) {
+                        dropped.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    }
+                    *a += term(p) * k;
+                    *b -= term(p) * k;
+                });
+                assert_eq!(dropped.into_inner(), 0, "{dim:?}: a dropped pair was visited");
+                let mut checked = 0;
+                for i in (0..n as u32).filter(|&i| at(i)) {
+                    let i = i as usize;
+                    assert_eq!(kept[i].to_bits(), whole[i].to_bits(), "{dim:?}: particle {i}");
+                    checked += usize::from(whole[i] != 0.0);
+                }
+                assert!(checked > 10, "{dim:?}: {checked} particles with pairs");
+                // The key loop: who has a neighbour among the particles `at`.
+                let mut near = vec![false; n];
+                view.for_each_key_where(keep, &mut near, (false, |a, b| *a |= b), |i, j, a, b| {
+                    *a |= at(j);
+                    *b |= at(i);
+                });
+                let mut want = vec![false; n];
+                for p in view.iter() {
+                    want[p.i as usize] |= at(p.j);
+                    want[p.j as usize] |= at(p.i);
+                }
+                assert_eq!(near, want, "{dim:?}");
+            }
         }
     }
 

@@ -41,17 +41,59 @@ fn add_outer<const D: usize>(m: &mut Matrix3<f64>, a: f64, x: &Vec3, y: &Vec3) {
 
 /// `M_i = Σ_j G_ij (x_j − x_i)(x_j − x_i)ᵀ` (not inverted), overwriting `out`.
 pub fn moment_matrices<C: PairCoefficients + ?Sized>(pairs: PairView<'_>, c: &C, dim: Dim, out: &mut [Matrix3<f64>]) {
-    fn sum<const D: usize, C: PairCoefficients + ?Sized>(pairs: PairView<'_>, c: &C, out: &mut [Matrix3<f64>]) {
+    moments::<C, fn(usize) -> bool>(pairs, c, dim, None, out);
+}
+
+/// `M_i` as [`moment_matrices`] at the particles `i` where `at(i)`, with the
+/// same bits, and zero elsewhere: only the pairs of those particles are
+/// visited (a free surface's few particles, not every pair).
+pub fn moment_matrices_at<C: PairCoefficients + ?Sized>(
+    pairs: PairView<'_>,
+    c: &C,
+    dim: Dim,
+    at: impl Fn(usize) -> bool + Sync,
+    out: &mut [Matrix3<f64>],
+) {
+    moments(pairs, c, dim, Some(&at), out);
+}
+
+fn moments<C: PairCoefficients + ?Sized, A: Fn(usize) -> bool + Sync>(
+    pairs: PairView<'_>,
+    c: &C,
+    dim: Dim,
+    at: Option<&A>,
+    out: &mut [Matrix3<f64>],
+) {
+    fn sum<const D: usize, C: PairCoefficients + ?Sized, A: Fn(usize) -> bool + Sync>(
+        pairs: PairView<'_>,
+        c: &C,
+        at: Option<&A>,
+        out: &mut [Matrix3<f64>],
+    ) {
         let s = Factors::of(c);
-        pairs.for_each_weighted_pair((c, Radial::Grad), out, adding(), |p, g, mi, mj| {
-            add_outer::<D>(mi, g * s.get(p.j as usize), &p.dx, &p.dx);
-            add_outer::<D>(mj, g * s.get(p.i as usize), &p.dx, &p.dx);
-        });
+        let pair = (c, Radial::Grad);
+        match at {
+            None => pairs.for_each_weighted_pair(pair, out, adding(), |p, g, mi, mj| {
+                add_outer::<D>(mi, g * s.get(p.j as usize), &p.dx, &p.dx);
+                add_outer::<D>(mj, g * s.get(p.i as usize), &p.dx, &p.dx);
+            }),
+            Some(at) => {
+                let keep = |i: u32, j: u32| at(i as usize) || at(j as usize);
+                pairs.for_each_weighted_pair_where(pair, keep, out, adding(), |p, g, mi, mj| {
+                    if at(p.i as usize) {
+                        add_outer::<D>(mi, g * s.get(p.j as usize), &p.dx, &p.dx);
+                    }
+                    if at(p.j as usize) {
+                        add_outer::<D>(mj, g * s.get(p.i as usize), &p.dx, &p.dx);
+                    }
+                });
+            }
+        }
     }
     par_for_each(out, |_, m| *m = Matrix3::zeros());
     match dim {
-        Dim::Two => sum::<2, C>(pairs, c, out),
-        Dim::Three => sum::<3, C>(pairs, c, out),
+        Dim::Two => sum::<2, C, A>(pairs, c, at, out),
+        Dim::Three => sum::<3, C, A>(pairs, c, at, out),
     }
 }
 
@@ -240,6 +282,28 @@ mod tests {
             worst_plain > 1e-3,
             "the plain gradient was exact too ({worst_plain}): the test shows nothing"
         );
+    }
+
+    /// `moment_matrices_at` gives the chosen particles the bits of
+    /// `moment_matrices` and every other particle zero.
+    #[test]
+    fn the_moments_at_a_few_particles_are_the_moments_of_all_there() {
+        let (x, pairs, ops, _) = jittered_mps_fixture(32, 0.3, 7, 3.1);
+        let pairs = PairList::new(pairs);
+        let mut all = vec![Matrix3::zeros(); x.len()];
+        moment_matrices(pairs.all(), &ops, Dim::Two, &mut all);
+        let at = |i: usize| i % 11 == 4;
+        let mut some = vec![Matrix3::identity(); x.len()];
+        moment_matrices_at(pairs.all(), &ops, Dim::Two, at, &mut some);
+        let bits = |m: &Matrix3<f64>| m.map(f64::to_bits);
+        for i in 0..x.len() {
+            if at(i) {
+                assert_ne!(all[i], Matrix3::zeros(), "particle {i} has no pairs");
+                assert_eq!(bits(&some[i]), bits(&all[i]), "particle {i}");
+            } else {
+                assert_eq!(some[i], Matrix3::zeros(), "particle {i}");
+            }
+        }
     }
 }
 

@@ -19,6 +19,7 @@ pub use apply::{
 };
 pub use correction::{
     bounded_inverse, corrected_divergence, corrected_gradient, correction_matrices, invert_moments, moment_matrices,
+    moment_matrices_at,
 };
 pub use interpolation::Interpolator;
 pub use mps::{mps_constants, mps_constants_of, AsDynWeight, MpsOperators, Normalisation, OperatorConstants};

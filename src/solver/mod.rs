@@ -650,13 +650,14 @@ impl<'s> Projection<'s> {
             let fs = &state.free_surface;
             self.near_surface.clear();
             self.near_surface.extend_from_slice(fs);
-            self.pairs.all().for_each_pair(
+            // Only a pair with a free-surface particle changes a flag.
+            self.pairs.all().for_each_key_where(
+                |i, j| fs[i as usize] || fs[j as usize],
                 &mut self.near_surface,
-                false,
-                |a, b| *a |= b,
-                |p, ni, nj| {
-                    *ni |= fs[p.j as usize];
-                    *nj |= fs[p.i as usize];
+                (false, |a, b| *a |= b),
+                |i, j, ni, nj| {
+                    *ni |= fs[j as usize];
+                    *nj |= fs[i as usize];
                 },
             );
         }
@@ -864,11 +865,14 @@ impl<'s> Projection<'s> {
             // that the discrete gradient of ρ g·x (M g) leaves out, (I − M̃⁻¹M) g.
             // Then a = −M̃⁻¹ ∇P/ρ + g: exact at rest and in free fall, and a lone
             // drop (M = 0) falls with g.
-            operators::moment_matrices(ppairs, ops, self.domain.dim, tensor);
+            // M_i where it is read: at the free surface's fluid particles only.
+            let (surface, kind) = (&state.free_surface, &state.kind);
+            let at = |i: usize| surface[i] && kind[i] == Kind::Fluid;
+            operators::moment_matrices_at(ppairs, ops, self.domain.dim, at, tensor);
             images.add_moment(ops, tensor);
-            let (dim, tensor, surface, kind) = (self.domain.dim, &*tensor, &state.free_surface, &state.kind);
+            let (dim, tensor) = (self.domain.dim, &*tensor);
             par_for_each(grad, |i, g| {
-                if surface[i] && kind[i] == Kind::Fluid {
+                if at(i) {
                     let inv = if pc.surface_correction {
                         operators::bounded_inverse(&tensor[i], dim, 0.25)
                     } else {
