@@ -181,6 +181,11 @@ pub struct PressureSolver<'s> {
     /// instead of sorted (the same entries, summed in the same order).
     order: Vec<u8>,
     order_ptr: Vec<i32>,
+    /// Each particle's row in the record (−1: none): a row's record is its
+    /// particle's, which keeps its place when a free-surface particle coming
+    /// or going renumbers the rows after it (renumbering keeps the columns'
+    /// order: rows are numbered in particle order).
+    order_row_of: Vec<i32>,
     /// Record and use the rows' order (else every row is sorted afresh).
     pub reuse_row_order: bool,
     age: usize,
@@ -216,6 +221,7 @@ impl<'s> PressureSolver<'s> {
             touches_known: Vec::new(),
             order: Vec::new(),
             order_ptr: Vec::new(),
+            order_row_of: Vec::new(),
             reuse_row_order: true,
             age: 0,
             its_after_setup: 0,
@@ -516,9 +522,10 @@ impl<'s> PressureSolver<'s> {
         // Mapped for this merge: between solves only the last record is kept.
         let mut order = Vec::new();
         order.par_extend(rayon::iter::repeat_n(NO_ENTRY, if reuse { acc as usize } else { 0 }));
-        let (last_order, last_ptr) = (&self.order[..], &self.order_ptr[..]);
+        let (last_order, last_ptr, last_row_of) = (&self.order[..], &self.order_ptr[..], &self.order_row_of[..]);
         let recorded = |k: usize, slots: usize| -> Option<&[u8]> {
-            let (a, e) = (*last_ptr.get(k)? as usize, *last_ptr.get(k + 1)? as usize);
+            let last = usize::try_from(*last_row_of.get(particle_of[k] as usize)?).ok()?;
+            let (a, e) = (*last_ptr.get(last)? as usize, *last_ptr.get(last + 1)? as usize);
             (reuse && e - a == slots).then(|| &last_order[a..e])
         };
         let reused = {
@@ -574,6 +581,11 @@ impl<'s> PressureSolver<'s> {
         if reuse {
             self.order = order;
             self.order_ptr.clone_from(&row_ptr);
+            self.order_row_of.clear();
+            self.order_row_of.resize(n, -1);
+            for (k, &i) in self.particle_of.iter().enumerate() {
+                self.order_row_of[i as usize] = k as i32;
+            }
         }
         // The rows as they are, each the first `lengths[k]` of its slots: the
         // matrix closes them up as it takes them (no second copy).
@@ -736,6 +748,7 @@ impl<'s> PressureSolver<'s> {
         self.bin = ArrayBin::default();
         self.order = Vec::new();
         self.order_ptr = Vec::new();
+        self.order_row_of = Vec::new();
     }
 
     /// The reuse policy's history, for a checkpoint.
