@@ -411,10 +411,43 @@ impl CellList {
     /// As [`for_each_near`](Self::for_each_near), with the box lengths
     /// (−1, 0 or 1 along each periodic axis) that `x_j` was shifted by:
     /// [`offset`](Self::offset) gives `dx` again from them.
-    pub fn for_each_near_across(&self, point: &Vec3, mut f: impl FnMut(usize, Vec3, f64, [i8; 3])) {
+    pub fn for_each_near_across(&self, point: &Vec3, f: impl FnMut(usize, Vec3, f64, [i8; 3])) {
+        self.near(point, None, f);
+    }
+
+    /// Counts the sorted slots of the last rebuild whose particle `mark`
+    /// picks into `counts`: `counts[b]`, the marked slots before slot `b`
+    /// (for [`for_each_near_marked`](Self::for_each_near_marked)).
+    pub fn count_marked_slots(&self, mark: impl Fn(usize) -> bool, counts: &mut Vec<u32>) {
+        counts.clear();
+        counts.reserve(self.order.len() + 1);
+        counts.push(0);
+        let mut marked = 0u32;
+        for &j in &self.order {
+            marked += u32::from(mark(j as usize));
+            counts.push(marked);
+        }
+    }
+
+    /// As [`for_each_near`](Self::for_each_near), passing over the runs of
+    /// cells that hold no marked particle (`counts` from
+    /// [`count_marked_slots`](Self::count_marked_slots) after the last
+    /// rebuild): the marked particles come as `for_each_near` gives them, in
+    /// its order (a query that reads only those, e.g. the fluid near a wall).
+    pub fn for_each_near_marked(&self, point: &Vec3, counts: &[u32], mut f: impl FnMut(usize, Vec3, f64)) {
+        assert_eq!(counts.len(), self.order.len() + 1, "slot counts of another rebuild");
+        self.near(point, Some(counts), |j, dx, r, _| f(j, dx, r));
+    }
+
+    /// The loop of `for_each_near_across`, skipping the stencil runs where
+    /// `counts` has no marked slot.
+    fn near(&self, point: &Vec3, counts: Option<&[u32]>, mut f: impl FnMut(usize, Vec3, f64, [i8; 3])) {
         let p = self.wrapped(point);
         let r2max = self.radius * self.radius;
         self.for_each_stencil_run(self.cell_coords(&p), |slots, shift| {
+            if counts.is_some_and(|c| c[slots.end] == c[slots.start]) {
+                return;
+            }
             for b in slots {
                 let dx = self.slot_offset(b, shift, &p);
                 let r2 = dx.norm_squared();
@@ -851,6 +884,45 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    /// A query over the cells with marked particles meets the marked ones
+    /// as the whole query does (the same `dx` and `r`, to the bit, in its
+    /// order), in 2D and 3D, across a periodic seam, with marked particles
+    /// in a corner of the box only (so that whole runs of cells are passed over).
+    #[test]
+    fn a_query_of_the_marked_cells_meets_the_marked_particles_as_the_whole_query() {
+        for (dim, hi, periodic, radius) in [
+            (Dim::Two, Vec3::new(1.0, 1.0, 0.0), [true, false, false], 0.03),
+            (Dim::Three, Vec3::new(1.0, 1.0, 1.0), [false, true, false], 0.12),
+        ] {
+            let domain = Domain::new(dim, Vec3::zeros(), hi, periodic);
+            let x = random_points(&domain, 3000, 29);
+            let mark = |j: usize| x[j].x < 0.3 && x[j].y < 0.5;
+            let mut cells = CellList::new(&domain, radius).unwrap();
+            cells.rebuild(&x).unwrap();
+            let mut counts = Vec::new();
+            cells.count_marked_slots(mark, &mut counts);
+            let (mut met, mut empty) = (0, 0);
+            for point in random_points(&domain, 300, 31) {
+                let bits = |(j, dx, r): (usize, Vec3, f64)| (j, dx.map(f64::to_bits), r.to_bits());
+                let (mut whole, mut marked) = (Vec::new(), Vec::new());
+                cells.for_each_near(&point, |j, dx, r| {
+                    if mark(j) {
+                        whole.push(bits((j, dx, r)));
+                    }
+                });
+                cells.for_each_near_marked(&point, &counts, |j, dx, r| {
+                    if mark(j) {
+                        marked.push(bits((j, dx, r)));
+                    }
+                });
+                assert_eq!(marked, whole, "{dim:?}: at {point:?}");
+                met += whole.len();
+                empty += usize::from(whole.is_empty());
+            }
+            assert!(met > 100 && empty > 100, "{dim:?}: {met} met, {empty} empty queries");
         }
     }
 

@@ -173,6 +173,9 @@ pub struct Projection<'s> {
     /// A free-surface particle within the search radius (or the particle
     /// itself on it): the surface band, left out of the density relaxation.
     near_surface: Vec<bool>,
+    /// The cell list's fluid slots counted (`CellList::count_marked_slots`):
+    /// the wall stages' queries for the fluid pass over dry cells.
+    fluid_slots: Vec<u32>,
     unknown: Vec<bool>,
     /// The stages' scratch, one stage at a time: the free surface's sums,
     /// `∇·u*` (with the renormalised divergence's tensors), the PPE's row
@@ -295,6 +298,7 @@ impl<'s> Projection<'s> {
             surface,
             source: Vec::new(),
             near_surface: Vec::new(),
+            fluid_slots: Vec::new(),
             unknown: Vec::new(),
             work: Workspace::default(),
             pmin: Vec::new(),
@@ -401,6 +405,7 @@ impl<'s> Projection<'s> {
         self.work.release();
         self.x_old = Vec::new();
         self.u_old = Vec::new();
+        self.fluid_slots = Vec::new();
         self.ppe.release_buffers();
     }
 
@@ -497,6 +502,11 @@ impl<'s> Projection<'s> {
         } else {
             self.cells.pair_list(&state.x, &mut self.pairs)?;
         }
+        if wall_velocities || self.mirror_walls {
+            let kind = &state.kind;
+            self.cells
+                .count_marked_slots(|j| kind[j] == Kind::Fluid, &mut self.fluid_slots);
+        }
         if self.stages.correction || self.stages.lsmps {
             let ppairs = self.pairs.leading();
             if self.stages.correction {
@@ -522,8 +532,9 @@ impl<'s> Projection<'s> {
         let t = Instant::now();
         if wall_velocities {
             self.runs.wall_velocities += 1;
-            let (cells, kind, x, u_old, re) = (
+            let (cells, fluid, kind, x, u_old, re) = (
                 &self.cells,
+                &self.fluid_slots[..],
                 &state.kind,
                 &state.x,
                 before.map_or(&self.u_old[..], |b| &b.u[..]),
@@ -532,7 +543,7 @@ impl<'s> Projection<'s> {
             stages::mirror_wall_velocities(&self.walls, self.l0, kind, x, &mut state.u, |point| {
                 // Shepard average of the fluid velocities near the point, weight (1 − r/r_e)².
                 let (mut sw, mut su) = (0.0, Vec3::zeros());
-                cells.for_each_near(point, |j, _, r| {
+                cells.for_each_near_marked(point, fluid, |j, _, r| {
                     if kind[j] == Kind::Fluid && r < re {
                         let w = (1.0 - r / re).powi(2);
                         sw += w;
@@ -767,7 +778,7 @@ impl<'s> Projection<'s> {
             // (nearest fluid particle within l0), hydrostatically carried over.
             // Equally near (to round-off): the lower id, whatever the numbering.
             let (cells, kind, x, walls, l0, pi) = (&self.cells, &state.kind, &state.x, &self.walls, self.l0, &self.pi);
-            let id = &state.id;
+            let (id, fluid) = (&state.id, &self.fluid_slots[..]);
             par_for_each(&mut state.p, |i, p| {
                 if kind[i] != Kind::Fluid {
                     let m = stages::mirror_point(walls, l0, &x[i]);
@@ -776,7 +787,7 @@ impl<'s> Projection<'s> {
                     // lattice site: a fluid particle is at 0 or at ≥ l0).
                     let mut best: (f64, Option<usize>) = ((1.0 - 1e-6) * l0, None);
                     let tie = 1e-9 * l0;
-                    cells.for_each_near(&m, |j, _, r| {
+                    cells.for_each_near_marked(&m, fluid, |j, _, r| {
                         let nearer = match best.1 {
                             None => r < best.0,
                             Some(b) => r < best.0 - tie || (r <= best.0 + tie && id[j] < id[b]),
