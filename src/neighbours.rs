@@ -135,12 +135,16 @@ pub struct CellList {
     strip_starts: Vec<usize>,
     /// Scratch of `pair_list_leading`: each sorted slot leads.
     lead_of_slot: Vec<bool>,
+    /// Scratch of `pair_list_leading`: each sorted slot is inert.
+    inert_of_slot: Vec<bool>,
 }
 
 /// What `emit_pairs` sorts its pairs by: with `lead` (per sorted slot),
 /// the pairs of two leading slots first in each strip, their end in `ends`.
 struct Emission<'a> {
     lead: Option<&'a [bool]>,
+    /// Per sorted slot: inert (a pair of two inert slots is not emitted).
+    inert: Option<&'a [bool]>,
     ends: &'a mut Vec<usize>,
 }
 
@@ -210,6 +214,7 @@ impl CellList {
             sorted: Vec::new(),
             cell_of: Vec::new(),
             lead_of_slot: Vec::new(),
+            inert_of_slot: Vec::new(),
             strips: {
                 // As many strips as rows allow, each at least `m` rows high
                 // (see `pair_list`).
@@ -280,6 +285,7 @@ impl CellList {
         let mut ends = Vec::new();
         let emit = Emission {
             lead: None,
+            inert: None,
             ends: &mut ends,
         };
         match self.dim {
@@ -292,20 +298,24 @@ impl CellList {
     /// As `pairs`, into a [`PairList`] with the strips it was emitted in, whose
     /// loops then run in parallel (see `pair_list`).
     pub fn pair_list(&mut self, x: &[Vec3], out: &mut PairList) -> Result<(), NeighbourError> {
-        self.emit_list(x, out, None)
+        self.emit_list(x, out, None, None)
     }
 
     /// As `pair_list`, with the pairs of two particles that `lead` accepts
     /// first in each strip, in their order, and the others after them, in
     /// theirs: [`PairList::leading`] is then the first kind (the pressure's
-    /// pairs, without the dummy particles'), with no second list.
+    /// pairs, without the dummy particles'), with no second list. The pairs
+    /// of two particles that `inert` accepts are left out, the others kept in
+    /// their order (dummy particles complete the sums of the others and have
+    /// none of their own).
     pub fn pair_list_leading(
         &mut self,
         x: &[Vec3],
         out: &mut PairList,
         lead: impl Fn(usize) -> bool + Sync,
+        inert: impl Fn(usize) -> bool + Sync,
     ) -> Result<(), NeighbourError> {
-        self.emit_list(x, out, Some(&lead))
+        self.emit_list(x, out, Some(&lead), Some(&inert))
     }
 
     fn emit_list(
@@ -313,6 +323,7 @@ impl CellList {
         x: &[Vec3],
         out: &mut PairList,
         lead: Option<&(dyn Fn(usize) -> bool + Sync)>,
+        inert: Option<&(dyn Fn(usize) -> bool + Sync)>,
     ) -> Result<(), NeighbourError> {
         use rayon::prelude::*;
         self.rebuild(x)?;
@@ -320,17 +331,24 @@ impl CellList {
         self.strip_starts.clear();
         let mut starts = std::mem::take(&mut self.strip_starts);
         let mut leading = std::mem::take(&mut self.lead_of_slot);
+        let mut inert_slots = std::mem::take(&mut self.inert_of_slot);
         let mut ends = Vec::new();
-        let lead_slots = lead.map(|lead| {
+        let by_slot = |f: &(dyn Fn(usize) -> bool + Sync), into: &mut Vec<bool>| {
             self.order
                 .par_iter()
                 .with_min_len(crate::pair_list::MIN_PARTICLES_PER_TASK)
-                .map(|&o| lead(o as usize))
-                .collect_into_vec(&mut leading);
-            &leading[..]
-        });
+                .map(|&o| f(o as usize))
+                .collect_into_vec(into);
+        };
+        if let Some(lead) = lead {
+            by_slot(lead, &mut leading);
+        }
+        if let Some(inert) = inert {
+            by_slot(inert, &mut inert_slots);
+        }
         let emit = Emission {
-            lead: lead_slots,
+            lead: lead.map(|_| &leading[..]),
+            inert: inert.map(|_| &inert_slots[..]),
             ends: &mut ends,
         };
         let (mut keys, mut pos) = out.take_compact();
@@ -339,6 +357,7 @@ impl CellList {
             Dim::Three => self.emit_pairs::<3, _>(&mut keys, &mut starts, emit, &|a, c| self.key::<3>(a, c)),
         }
         self.lead_of_slot = leading;
+        self.inert_of_slot = inert_slots;
         // The positions the search saw (wrapped into the box), by particle:
         // each pair's `dx` is found again from them, bit for bit.
         x.par_iter()
@@ -510,7 +529,7 @@ impl CellList {
     ) {
         use rayon::prelude::*;
         let rows = self.nc[D - 1];
-        let Emission { lead, ends } = emit;
+        let Emission { lead, inert, ends } = emit;
         // The candidates of slot `a` whose pairs lead.
         let leads = |a: usize, kept: &[Candidate<D>]| match lead {
             Some(l) if l[a] => kept.iter().filter(|c| l[c.slot as usize]).count(),
@@ -518,10 +537,10 @@ impl CellList {
         };
         if self.strips < 2 {
             match lead {
-                None => self.visit_rows::<D>(0..rows, |a, kept| out.extend(kept.iter().map(|c| make(a, c)))),
+                None => self.visit_rows::<D>(0..rows, inert, |a, kept| out.extend(kept.iter().map(|c| make(a, c)))),
                 Some(l) => {
                     let mut others = Vec::new();
-                    self.visit_rows::<D>(0..rows, |a, kept| {
+                    self.visit_rows::<D>(0..rows, inert, |a, kept| {
                         for c in kept {
                             let target = if l[a] && l[c.slot as usize] {
                                 &mut *out
@@ -542,7 +561,7 @@ impl CellList {
             .with_max_len(1)
             .map(|k| {
                 let (mut n, mut first) = (0, 0);
-                self.visit_rows::<D>(self.strip_rows(k), |a, kept| {
+                self.visit_rows::<D>(self.strip_rows(k), inert, |a, kept| {
                     n += kept.len();
                     first += leads(a, kept);
                 });
@@ -559,7 +578,7 @@ impl CellList {
             .for_each(|(k, chunk)| {
                 let first = counts[k].1;
                 let (mut w, mut v) = (0, first);
-                self.visit_rows::<D>(self.strip_rows(k), |a, kept| match lead {
+                self.visit_rows::<D>(self.strip_rows(k), inert, |a, kept| match lead {
                     None => {
                         for (slot, c) in chunk[w..w + kept.len()].iter_mut().zip(kept) {
                             slot.write(make(a, c));
@@ -636,7 +655,12 @@ impl CellList {
     /// Calls `f(a, kept)` for each sorted particle `a` of cell rows `rows`
     /// along the last axis (y in 2D, z in 3D), in cell order, with its
     /// neighbours in later slots closer than the radius (`dx` from `a`).
-    fn visit_rows<const D: usize>(&self, rows: std::ops::Range<usize>, mut f: impl FnMut(usize, &[Candidate<D>])) {
+    fn visit_rows<const D: usize>(
+        &self,
+        rows: std::ops::Range<usize>,
+        inert: Option<&[bool]>,
+        mut f: impl FnMut(usize, &[Candidate<D>]),
+    ) {
         let r2max = self.radius * self.radius;
         let mut stencil: Vec<(std::ops::Range<usize>, [f64; 3])> = Vec::with_capacity(50);
         // Candidates of one particle, written unconditionally and kept by advancing
@@ -673,6 +697,17 @@ impl CellList {
                                 cand[kept] = Candidate { slot: b as u32, dx };
                                 kept += usize::from(r2 < r2max);
                             }
+                        }
+                        if let Some(inert) = inert.filter(|v| v[a]) {
+                            // An inert particle keeps its pairs with the others, in order.
+                            let mut w = 0;
+                            for r in 0..kept {
+                                if !inert[cand[r].slot as usize] {
+                                    cand[w] = cand[r];
+                                    w += 1;
+                                }
+                            }
+                            kept = w;
                         }
                         f(a, &cand[..kept]);
                     }

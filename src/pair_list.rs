@@ -1293,7 +1293,9 @@ mod tests {
             let (domain, x) = random_set(dim, periodic, n, 13);
             let mut cells = CellList::new(&domain, r).unwrap();
             let mut list = PairList::default();
-            cells.pair_list_leading(&x, &mut list, |i| i % 5 != 2).unwrap();
+            cells
+                .pair_list_leading(&x, &mut list, |i| i % 5 != 2, |_| false)
+                .unwrap();
             let ops = MpsOperators::with_normalisation(
                 std::sync::Arc::new(Koshizuka),
                 dim,
@@ -1362,7 +1364,7 @@ mod tests {
             let mut cells = CellList::new(&domain, r).unwrap();
             let (mut plain, mut split) = (PairList::default(), PairList::default());
             cells.pair_list(&x, &mut plain).unwrap();
-            cells.pair_list_leading(&x, &mut split, lead).unwrap();
+            cells.pair_list_leading(&x, &mut split, lead, |_| false).unwrap();
             let both = |p: &Pair| lead(p.i as usize) && lead(p.j as usize);
             let want: Vec<Pair> = plain.all().iter().filter(both).collect();
             let got: Vec<Pair> = split.leading().iter().collect();

@@ -479,14 +479,17 @@ impl<'s> Projection<'s> {
         if self.stages.walls {
             // The pressure's pairs lead each strip of the list. Mirror walls:
             // fluid pairs (walls are the fluid's images). Wall rows: no dummies.
+            // No pair of two dummies: no stage reads a dummy's own sums.
             let mirror = self.mirror_walls;
-            self.cells.pair_list_leading(&state.x, &mut self.pairs, |i| {
+            let lead = |i: usize| {
                 if mirror {
                     kind[i] == Kind::Fluid
                 } else {
                     kind[i] != Kind::Dummy
                 }
-            })?;
+            };
+            let dummy = |i: usize| kind[i] == Kind::Dummy;
+            self.cells.pair_list_leading(&state.x, &mut self.pairs, lead, dummy)?;
             if mirror {
                 let r = self.disc.ops.radius();
                 mirror::entries(
