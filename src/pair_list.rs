@@ -1347,6 +1347,38 @@ mod tests {
         }
     }
 
+    /// Inert particles (dummies) lose only their pairs with each other: the
+    /// list with them is the list without, those pairs left out and every
+    /// other pair in its place and order, bit for bit, its leading part too.
+    #[test]
+    fn a_list_leaves_out_the_pairs_of_two_inert_particles_and_nothing_else() {
+        for (dim, periodic, n, r) in [
+            (Dim::Two, [true, true, false], 20_000, 0.031),
+            (Dim::Two, [false, false, false], 500, 0.7), // one strip: the serial path
+            (Dim::Three, [false, false, false], 20_000, 0.08),
+        ] {
+            let (domain, x) = random_set(dim, periodic, n, 7);
+            let lead = |i: usize| i % 7 != 3;
+            let inert = |i: usize| i % 3 == 0 || x[i].y < 0.2;
+            let mut cells = CellList::new(&domain, r).unwrap();
+            let (mut every, mut active) = (PairList::default(), PairList::default());
+            cells.pair_list_leading(&x, &mut every, lead, |_| false).unwrap();
+            cells.pair_list_leading(&x, &mut active, lead, inert).unwrap();
+            let kept = |p: &Pair| !(inert(p.i as usize) && inert(p.j as usize));
+            let bits = |p: Pair| (p.i, p.j, p.dx.map(f64::to_bits));
+            for (which, a, b) in [
+                ("all", every.all(), active.all()),
+                ("leading", every.leading(), active.leading()),
+            ] {
+                let want: Vec<_> = a.iter().filter(kept).map(bits).collect();
+                let got: Vec<_> = b.iter().map(bits).collect();
+                assert!(want.len() < a.len(), "{dim:?} {which}: no pair left out");
+                assert_eq!(got, want, "{dim:?}: the {which} pairs");
+            }
+            assert_eq!(active.strip_count(), every.strip_count());
+        }
+    }
+
     /// The leading part of each strip is the pairs of two leading particles,
     /// in the order `pair_list` gives them; the whole list holds the same
     /// pairs as `pair_list`'s, strip by strip; `demote` moves pairs out of

@@ -117,6 +117,8 @@ fn point_arrays(particles: &Particles) -> Vec<Array<'_>> {
             components: 1,
             values: Values::F64(&particles.p),
         },
+        // A dummy's sums only of its wall and fluid neighbours: it has no
+        // pairs with other dummies (it completes the others' sums).
         Array {
             name: "number_density",
             vtk_type: "Float64",
