@@ -1134,6 +1134,14 @@ mod tests {
         (domain, x)
     }
 
+    /// MPS operators of Koshizuka's weight, the gradient's support `r` and
+    /// the Laplacian's `r_lap`, on a lattice of `r / 3.1`.
+    fn koshizuka_ops(dim: Dim, r: f64, r_lap: f64) -> crate::operators::MpsOperators<crate::kernels::Koshizuka> {
+        use crate::operators::{MpsOperators, Normalisation};
+        let weight = std::sync::Arc::new(crate::kernels::Koshizuka);
+        MpsOperators::with_normalisation(weight, dim, r, r_lap, r / 3.1, Normalisation::Lattice)
+    }
+
     /// The one-writer property itself: every pair of strip `k` has its
     /// particles in strip `k`, `k + 1`, or (from strip 0 only) the last
     /// strip, on periodic and walled boxes, 2D and 3D (`target` panics
@@ -1215,8 +1223,6 @@ mod tests {
     /// pairs carry only a gradient term.
     #[test]
     fn the_lap_grad_loop_sums_each_radial_with_the_bits_of_its_own_loop() {
-        use crate::kernels::Koshizuka;
-        use crate::operators::{MpsOperators, Normalisation};
         for (dim, periodic, n, r) in [
             (Dim::Two, [true, true, false], 20_000, 0.031),
             (Dim::Two, [false, false, false], 500, 0.7), // one strip: the serial path
@@ -1226,14 +1232,7 @@ mod tests {
             let mut cells = CellList::new(&domain, r).unwrap();
             let mut list = PairList::default();
             cells.pair_list(&x, &mut list).unwrap();
-            let ops = MpsOperators::with_normalisation(
-                std::sync::Arc::new(Koshizuka),
-                dim,
-                r,
-                0.7 * r,
-                r / 3.1,
-                Normalisation::Lattice,
-            );
+            let ops = koshizuka_ops(dim, r, 0.7 * r);
             let view = list.all();
             // Terms of very different sizes: any change of order changes the sums.
             let term = |p: &Pair| p.r() * 10f64.powi((p.i % 29) as i32 - 14);
@@ -1283,8 +1282,6 @@ mod tests {
     /// drops; the key loop likewise, with the pairs' particles alone.
     #[test]
     fn a_loop_over_kept_pairs_gives_their_particles_the_bits_of_the_whole_loop() {
-        use crate::kernels::Koshizuka;
-        use crate::operators::{MpsOperators, Normalisation};
         for (dim, periodic, n, r) in [
             (Dim::Two, [true, true, false], 20_000, 0.031),
             (Dim::Two, [false, false, false], 500, 0.7), // one strip: the serial path
@@ -1296,14 +1293,7 @@ mod tests {
             cells
                 .pair_list_leading(&x, &mut list, |i| i % 5 != 2, |_| false)
                 .unwrap();
-            let ops = MpsOperators::with_normalisation(
-                std::sync::Arc::new(Koshizuka),
-                dim,
-                r,
-                r,
-                r / 3.1,
-                Normalisation::Lattice,
-            );
+            let ops = koshizuka_ops(dim, r, r);
             // A few particles, as a free surface is of a flow.
             let at = |i: u32| i % 37 == 0;
             let keep = |i: u32, j: u32| at(i) || at(j);
