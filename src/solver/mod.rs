@@ -543,37 +543,18 @@ impl<'s> Projection<'s> {
                 before.map_or(&self.u_old[..], |b| &b.u[..]),
                 self.disc.density_radius,
             );
-            // Only a wall or dummy particle paired with a fluid one enters the
-            // viscous term (and the walls are fixed again after it).
-            let fluid_of = |i: u32| kind[i as usize] == Kind::Fluid;
-            let [paired] = self.work.lend([x.len()], false);
-            self.pairs.all().for_each_key_where(
-                |i, j| fluid_of(i) != fluid_of(j),
-                paired,
-                (false, |a, b| *a |= b),
-                |_, _, a, b| (*a, *b) = (true, true),
-            );
-            let paired = &*paired;
-            stages::mirror_wall_velocities(
-                &self.walls,
-                self.l0,
-                kind,
-                x,
-                &mut state.u,
-                |i| paired[i],
-                |point| {
-                    // Shepard average of the fluid velocities near the point, weight (1 − r/r_e)².
-                    let (mut sw, mut su) = (0.0, Vec3::zeros());
-                    cells.for_each_near_marked(point, fluid, |j, _, r| {
-                        if kind[j] == Kind::Fluid && r < re {
-                            let w = (1.0 - r / re).powi(2);
-                            sw += w;
-                            su += w * u_old[j];
-                        }
-                    });
-                    (sw > 0.0).then(|| su / sw)
-                },
-            );
+            stages::mirror_wall_velocities(&self.walls, self.l0, kind, x, &mut state.u, |point| {
+                // Shepard average of the fluid velocities near the point, weight (1 − r/r_e)².
+                let (mut sw, mut su) = (0.0, Vec3::zeros());
+                cells.for_each_near_marked(point, fluid, |j, _, r| {
+                    if kind[j] == Kind::Fluid && r < re {
+                        let w = (1.0 - r / re).powi(2);
+                        sw += w;
+                        su += w * u_old[j];
+                    }
+                });
+                (sw > 0.0).then(|| su / sw)
+            });
         }
         // Explicit: u* = u^n + Δt ν ∇²u^n + Δt g. Implicit (backward Euler of
         // du/dt = ν∇²u + g): the body force first, then (I − Δt ν L) u* = u^n + Δt g.

@@ -189,24 +189,22 @@ pub fn mirror_point(planes: &[WallPlane], l0: f64, x: &Vec3) -> Vec3 {
 }
 
 /// No-slip by mirrored velocities (after Morris, Fox & Zhu 1997): each wall
-/// or dummy particle that `needed` picks takes minus the fluid velocity at
-/// its mirror image in the wall, so that the velocity interpolates to zero
-/// on the wall itself rather than on the wall particles' line; the others
-/// zero. `fluid_velocity_at` interpolates the fluid velocity at a point
-/// (`None` where no fluid is near).
+/// or dummy particle takes minus the fluid velocity at its mirror image in the
+/// wall, so that the velocity interpolates to zero on the wall itself rather
+/// than on the wall particles' line. `fluid_velocity_at` interpolates the
+/// fluid velocity at a point (`None` where no fluid is near).
 pub fn mirror_wall_velocities(
     planes: &[WallPlane],
     l0: f64,
     kind: &[Kind],
     x: &[Vec3],
     u: &mut [Vec3],
-    needed: impl Fn(usize) -> bool + Sync,
     fluid_velocity_at: impl Fn(&Vec3) -> Option<Vec3> + Sync,
 ) {
     par_for_each(&mut u[..x.len()], |i, u| {
         if kind[i] != Kind::Fluid {
-            let mirrored = needed(i).then(|| fluid_velocity_at(&mirror_point(planes, l0, &x[i])));
-            *u = mirrored.flatten().map_or(Vec3::zeros(), |v| -v);
+            let m = mirror_point(planes, l0, &x[i]);
+            *u = fluid_velocity_at(&m).map_or(Vec3::zeros(), |v| -v);
         }
     });
 }
