@@ -24,7 +24,7 @@ use crate::workspace::Workspace;
 use anyhow::{Context, Result};
 use rayon::prelude::*;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// In a row's recorded order: a slot that holds no entry.
 const NO_ENTRY: u8 = u8::MAX;
@@ -529,9 +529,11 @@ impl<'s> PressureSolver<'s> {
             (reuse && e - a == slots).then(|| &last_order[a..e])
         };
         let reused = {
-            let cols = as_atomic_i32(&mut self.entry_cols);
-            let vals = as_atomic_f64(&mut self.entry_vals);
-            let order = as_atomic_u8(&mut order);
+            let (cols, vals, order) = (
+                RowStretches::new(&mut self.entry_cols),
+                RowStretches::new(&mut self.entry_vals),
+                RowStretches::new(&mut order),
+            );
             lengths
                 .par_iter_mut()
                 .enumerate()
@@ -540,37 +542,39 @@ impl<'s> PressureSolver<'s> {
                     || (Vec::<u64>::new(), Vec::<(i32, f64)>::new()),
                     |(keys, merged), (k, len)| {
                         let (a, e) = (row_ptr[k] as usize, row_ptr[k + 1] as usize);
-                        let col = |x: usize| cols[x].load(Ordering::Relaxed);
-                        let val = |x: usize| f64::from_bits(vals[x].load(Ordering::Relaxed));
-                        let by_record = recorded(k, e - a).is_some_and(|o| merge_in_order(o, a, col, val, merged));
-                        if by_record {
-                            for (x, &o) in (a..e).zip(recorded(k, e - a).unwrap_or_default()) {
-                                order[x].store(o, Ordering::Relaxed);
-                            }
+                        // SAFETY: the rows' stretches `row_ptr[k]..row_ptr[k + 1]`
+                        // are disjoint, and row k's is touched by this task only.
+                        let (cols, vals) = unsafe { (cols.get(a..e), vals.get(a..e)) };
+                        let record = recorded(k, e - a);
+                        let by_record = record.is_some_and(|o| merge_in_order(o, cols, vals, merged));
+                        // SAFETY: as above (the new record is empty without reuse).
+                        let order = unsafe { order.get(if reuse { a..e } else { 0..0 }) };
+                        if let (true, Some(o)) = (by_record, record) {
+                            order.copy_from_slice(o);
                         } else {
                             keys.clear();
-                            keys.extend((a..e).filter_map(|x| {
-                                let c = col(x);
-                                (c >= 0).then(|| ((c as u64) << 32) | (x - a) as u64)
-                            }));
+                            keys.extend(
+                                (0..e - a)
+                                    .filter(|&x| cols[x] >= 0)
+                                    .map(|x| ((cols[x] as u64) << 32) | x as u64),
+                            );
                             keys.sort_unstable();
                             merged.clear();
                             for key in keys.iter() {
-                                let x = a + (key & 0xffff_ffff) as usize;
-                                let (c, v) = ((key >> 32) as i32, val(x));
+                                let x = (key & 0xffff_ffff) as usize;
+                                let (c, v) = ((key >> 32) as i32, vals[x]);
                                 match merged.last_mut() {
                                     Some((last, sum)) if *last == c => *sum += v,
                                     _ => merged.push((c, v)),
                                 }
                                 // A row of 255 slots or more is not recorded (sorted next time).
                                 if reuse && e - a < NO_ENTRY as usize {
-                                    order[x].store((merged.len() - 1) as u8, Ordering::Relaxed);
+                                    order[x] = (merged.len() - 1) as u8;
                                 }
                             }
                         }
-                        for (x, &(c, v)) in (a..).zip(merged.iter()) {
-                            cols[x].store(c, Ordering::Relaxed);
-                            vals[x].store(v.to_bits(), Ordering::Relaxed);
+                        for ((c, v), &(mc, mv)) in cols.iter_mut().zip(vals.iter_mut()).zip(merged.iter()) {
+                            (*c, *v) = (mc, mv);
                         }
                         *len = merged.len() as i32;
                         usize::from(by_record)
@@ -1065,22 +1069,15 @@ fn pin_unreached(
     count
 }
 
-/// Merges the slots `a..a + order.len()` of a row (columns `col(x)`, −1 for
-/// an unused slot, values `val(x)`) into `merged` by a recorded `order`, if
+/// Merges the slots of a row (columns `cols`, −1 for an unused slot, values
+/// `vals`) into `merged` by a recorded `order`, if
 /// that order fits them: every used slot has a place, the slots of a place
 /// share its column, every place is filled and the places' columns strictly
 /// increase. Then `merged` is what sorting the slots by column and summing
 /// repeats in slot order gives, to the bit (`0 + v = v`: no entry is −0).
-fn merge_in_order(
-    order: &[u8],
-    a: usize,
-    col: impl Fn(usize) -> i32,
-    val: impl Fn(usize) -> f64,
-    merged: &mut Vec<(i32, f64)>,
-) -> bool {
+fn merge_in_order(order: &[u8], cols: &[i32], vals: &[f64], merged: &mut Vec<(i32, f64)>) -> bool {
     merged.clear();
-    for (x, &o) in (a..).zip(order) {
-        let c = col(x);
+    for ((&c, &v), &o) in cols.iter().zip(vals).zip(order) {
         match (c >= 0, o == NO_ENTRY) {
             (false, true) => continue,
             (true, false) => {}
@@ -1095,9 +1092,50 @@ fn merge_in_order(
             return false;
         }
         place.0 = c;
-        place.1 += val(x);
+        place.1 += v;
     }
     merged.first().is_some_and(|m| m.0 >= 0) && merged.windows(2).all(|w| w[1].0 > w[0].0)
+}
+
+/// An array lent to the rows' tasks, each its own stretch of it (the
+/// merge's slots, by `row_ptr`).
+struct RowStretches<'a, T> {
+    start: *mut T,
+    len: usize,
+    _borrow: std::marker::PhantomData<&'a mut [T]>,
+}
+
+// SAFETY: the tasks take disjoint stretches (`get`'s contract), so no
+// element is reached from two threads.
+unsafe impl<T: Send> Sync for RowStretches<'_, T> {}
+
+impl<T> Clone for RowStretches<'_, T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<T> Copy for RowStretches<'_, T> {}
+
+impl<'a, T> RowStretches<'a, T> {
+    fn new(v: &'a mut [T]) -> Self {
+        RowStretches {
+            start: v.as_mut_ptr(),
+            len: v.len(),
+            _borrow: std::marker::PhantomData,
+        }
+    }
+
+    /// The stretch `r` of the array.
+    ///
+    /// # Safety
+    /// No two stretches in use at the same time overlap.
+    unsafe fn get(self, r: std::ops::Range<usize>) -> &'a mut [T] {
+        assert!(r.start <= r.end && r.end <= self.len, "stretch {r:?} of {}", self.len);
+        // SAFETY: in bounds (asserted) of the array borrowed for `'a`; disjoint
+        // from every other stretch in use (the caller's contract).
+        unsafe { std::slice::from_raw_parts_mut(self.start.add(r.start), r.len()) }
+    }
 }
 
 /// `&mut [bool]` as atomics, as `crate::pair_list::as_atomic_i32`.
@@ -1105,13 +1143,6 @@ fn as_atomic_bool(v: &mut [bool]) -> &[AtomicBool] {
     // SAFETY: AtomicBool has the size and alignment of bool, and the
     // exclusive borrow keeps every other access out while the view lives.
     unsafe { &*(v as *mut [bool] as *const [AtomicBool]) }
-}
-
-/// `&mut [u8]` as atomics, as `crate::pair_list::as_atomic_i32`.
-fn as_atomic_u8(v: &mut [u8]) -> &[AtomicU8] {
-    // SAFETY: AtomicU8 has the size and alignment of u8, and the exclusive
-    // borrow keeps every other access out while the view lives.
-    unsafe { &*(v as *mut [u8] as *const [AtomicU8]) }
 }
 
 /// `w` quoted for a POSIX shell when it holds anything but plain characters.
@@ -1183,7 +1214,7 @@ mod tests {
         let vals = [4.0, -1.0, 9.0, -0.5, -0.25];
         let order = [1, 2, NO_ENTRY, 0, 2];
         let mut merged = Vec::new();
-        let merge = |c: &[i32], o: &[u8], m: &mut Vec<(i32, f64)>| merge_in_order(o, 0, |x| c[x], |x| vals[x], m);
+        let merge = |c: &[i32], o: &[u8], m: &mut Vec<(i32, f64)>| merge_in_order(o, c, &vals, m);
         assert!(merge(&cols, &order, &mut merged));
         assert_eq!(merged, sorted(&cols, &vals));
         // Neighbours that swapped places, a slot used that was not, an unused
