@@ -161,6 +161,11 @@ impl Discretisation {
         self.density.ratio(pairs, ratio);
     }
 
+    /// The density ratio's terms, for a pass that sums it beside another.
+    pub fn density_term(&self) -> DensityTerm<'_> {
+        self.density.term()
+    }
+
     /// The time derivative of the density ratio for velocities `u`, `(1/n0) Dn/Dt`.
     pub fn density_rate(&self, pairs: PairView<'_>, u: &[Vec3], out: &mut [f64]) {
         self.density.rate(pairs, u, out);
@@ -208,16 +213,16 @@ impl DensitySum {
         }
     }
 
-    fn ratio(&self, pairs: PairView<'_>, ratio: &mut [f64]) {
-        // The shape at each pair of a batch, in one call of the weight or
-        // kernel (pairs beyond the radius asked inside its domain, unused).
-        type Shape<'a> = Box<dyn Fn(&[Pair], &mut [f64]) + Sync + 'a>;
-        let (radius, self_w, scale, w): (f64, f64, f64, Shape) = match self {
-            DensitySum::Weight { weight, re, self_w, n0 } => (
-                *re,
-                *self_w,
-                *n0,
-                Box::new(move |pairs, out| {
+    /// The sum's terms: radius, self term, the divisor, and the shape at
+    /// each pair of a batch, in one call of the weight or kernel (pairs
+    /// beyond the radius asked inside its domain, unused).
+    fn term(&self) -> DensityTerm<'_> {
+        match self {
+            DensitySum::Weight { weight, re, self_w, n0 } => DensityTerm {
+                radius: *re,
+                self_w: *self_w,
+                scale: *n0,
+                shape: Box::new(move |pairs, out| {
                     let mut q = [1.0; BATCH];
                     for (q, p) in q.iter_mut().zip(pairs) {
                         if p.r() < *re {
@@ -226,7 +231,7 @@ impl DensitySum {
                     }
                     weight.w_batch(&q[..pairs.len()], out);
                 }),
-            ),
+            },
             DensitySum::Kernel {
                 kernel,
                 h,
@@ -234,11 +239,11 @@ impl DensitySum {
                 sum0,
             } => {
                 let hd = h.powi(kernel.dim().d() as i32);
-                (
-                    *h,
-                    *self_w,
-                    *sum0,
-                    Box::new(move |pairs, out| {
+                DensityTerm {
+                    radius: *h,
+                    self_w: *self_w,
+                    scale: *sum0,
+                    shape: Box::new(move |pairs, out| {
                         let mut q = [0.0; BATCH];
                         for (q, p) in q.iter_mut().zip(pairs) {
                             if p.r() < *h {
@@ -250,24 +255,49 @@ impl DensitySum {
                             *o /= hd;
                         }
                     }),
-                )
+                }
             }
-        };
+        }
+    }
+
+    fn ratio(&self, pairs: PairView<'_>, ratio: &mut [f64]) {
+        let term = self.term();
         // Each particle's sum in `ratio` itself, then divided.
-        par_for_each(ratio, |_, r| *r = self_w);
+        par_for_each(ratio, |_, r| *r = term.self_w);
         pairs.for_each_pair_with(
             ratio,
             0.0,
             |o, s| *o += s,
-            w,
-            |p, w, ri, rj| {
-                if p.r() < radius {
-                    *ri += w;
-                    *rj += w;
-                }
-            },
+            &term.shape,
+            |p, w, ri, rj| term.add(p, w, ri, rj),
         );
-        par_for_each(ratio, |_, r| *r /= scale);
+        par_for_each(ratio, |_, r| *r /= term.scale);
+    }
+}
+
+/// The density ratio's sum as terms of a pass over the pairs, for a pass
+/// that sums it beside another (`SurfaceDetector::detect_with_density`):
+/// `ratio_i = (self_w + Σ_j shape(r_ij)) / scale` over the pairs within
+/// `radius`, summed as `Discretisation::density_ratio` sums it, to the bit.
+pub struct DensityTerm<'a> {
+    pub radius: f64,
+    pub self_w: f64,
+    pub scale: f64,
+    /// The shape at each pair of a batch (a pass's `pre`).
+    pub shape: BatchShape<'a>,
+}
+
+/// A function of a batch of pairs, a number for each.
+pub type BatchShape<'a> = Box<dyn Fn(&[Pair], &mut [f64]) + Sync + 'a>;
+
+impl DensityTerm<'_> {
+    /// One pair's terms, `w` its shape.
+    #[inline]
+    pub fn add(&self, p: &Pair, w: f64, ri: &mut f64, rj: &mut f64) {
+        if p.r() < self.radius {
+            *ri += w;
+            *rj += w;
+        }
     }
 }
 

@@ -19,9 +19,11 @@
 //! flow a wall's `n_i`, two thirds of it wall and dummies, falls below
 //! `β n0` with fluid right above it.
 
+use super::discretisation::DensityTerm;
 use crate::geometry::{Dim, Vec3};
 use crate::kernels::{lattice_neighbours, MpsConstants, SelfTerm, Weight};
-use crate::pair_list::{PairView, MIN_PARTICLES_PER_TASK};
+use crate::neighbours::Pair;
+use crate::pair_list::{par_for_each, PairView, MIN_PARTICLES_PER_TASK};
 use crate::particles::Kind;
 use crate::scene::{DryWall, FreeSurface};
 use crate::workspace::Workspace;
@@ -87,43 +89,89 @@ impl SurfaceDetector {
         out: &mut [bool],
         work: &mut Workspace,
     ) -> SurfaceCounts {
-        let n = kind.len();
-        let start = SurfaceSums {
+        let [acc] = work.lend([kind.len()], self.start());
+        pairs.for_each_pair(acc, SurfaceSums::default(), SurfaceSums::add, |p, ai, aj| {
+            self.add_pair(kind, p, ai, aj)
+        });
+        self.classify(|i| &acc[i], (kind, owned), out)
+    }
+
+    /// As `detect`, the density ratio summed in the same pass over the
+    /// pairs (one pass where there were two), each sum with the bits of its
+    /// own pass: `ratio` as `Discretisation::density_ratio` gives it.
+    pub fn detect_with_density(
+        &self,
+        pairs: PairView<'_>,
+        (kind, owned): (&[Kind], usize),
+        out: &mut [bool],
+        work: &mut Workspace,
+        (density, ratio): (&DensityTerm<'_>, &mut [f64]),
+    ) -> SurfaceCounts {
+        let [acc] = work.lend([kind.len()], (density.self_w, self.start()));
+        pairs.for_each_pair_with(
+            acc,
+            (0.0, SurfaceSums::default()),
+            |a, b| {
+                a.0 += b.0;
+                a.1.add(b.1);
+            },
+            &density.shape,
+            |p, w, ai, aj| {
+                density.add(p, w, &mut ai.0, &mut aj.0);
+                self.add_pair(kind, p, &mut ai.1, &mut aj.1);
+            },
+        );
+        let acc = &*acc;
+        par_for_each(ratio, |i, r| *r = acc[i].0 / density.scale);
+        self.classify(|i| &acc[i].1, (kind, owned), out)
+    }
+
+    /// A particle's sums before its pairs: its own weight.
+    fn start(&self) -> SurfaceSums {
+        SurfaceSums {
             sum: self.self_w,
             ..SurfaceSums::default()
-        };
-        let [acc] = work.lend([n], start);
-        let (inv, radius) = (1.0 / self.radius, self.radius);
-        let weight = self.weight.as_ref();
-        pairs.for_each_pair(acc, SurfaceSums::default(), SurfaceSums::add, |p, ai, aj| {
-            if p.r() >= radius {
-                return;
-            }
-            let (i, j) = (p.i as usize, p.j as usize);
-            let q = p.r() * inv;
-            let w = weight.w(q);
-            ai.sum += w;
-            aj.sum += w;
-            ai.count += 1;
-            aj.count += 1;
-            // The centroid's own weight is smooth whatever the density shape: a
-            // singular weight would make it the nearest neighbour's position.
-            let ws = (1.0 - q) * (1.0 - q);
-            ai.offset += ws * p.dx;
-            aj.offset -= ws * p.dx;
-            ai.smooth += ws;
-            aj.smooth += ws;
-            ai.fluid += u32::from(kind[j] == Kind::Fluid);
-            aj.fluid += u32::from(kind[i] == Kind::Fluid);
-        });
+        }
+    }
+
+    /// One pair's terms in its particles' sums.
+    #[inline]
+    fn add_pair(&self, kind: &[Kind], p: &Pair, ai: &mut SurfaceSums, aj: &mut SurfaceSums) {
+        if p.r() >= self.radius {
+            return;
+        }
+        let (i, j) = (p.i as usize, p.j as usize);
+        let q = p.r() * (1.0 / self.radius);
+        let w = self.weight.w(q);
+        ai.sum += w;
+        aj.sum += w;
+        ai.count += 1;
+        aj.count += 1;
+        // The centroid's own weight is smooth whatever the density shape: a
+        // singular weight would make it the nearest neighbour's position.
+        let ws = (1.0 - q) * (1.0 - q);
+        ai.offset += ws * p.dx;
+        aj.offset -= ws * p.dx;
+        ai.smooth += ws;
+        aj.smooth += ws;
+        ai.fluid += u32::from(kind[j] == Kind::Fluid);
+        aj.fluid += u32::from(kind[i] == Kind::Fluid);
+    }
+
+    /// The criteria on each particle's sums `acc(i)`.
+    fn classify<'a>(
+        &self,
+        acc: impl Fn(usize) -> &'a SurfaceSums + Sync,
+        (kind, owned): (&[Kind], usize),
+        out: &mut [bool],
+    ) -> SurfaceCounts {
         let min_count = self.neighbour_ratio * self.count0 as f64;
-        let acc = &*acc;
         let (marked, kept_inside) = out
             .par_iter_mut()
             .with_min_len(MIN_PARTICLES_PER_TASK)
             .enumerate()
             .map(|(i, o)| {
-                let a = &acc[i];
+                let a = acc(i);
                 let low = a.sum < self.beta * self.n0;
                 let mut kept = false;
                 *o = match kind[i] {
@@ -256,5 +304,69 @@ mod tests {
         // No particle of the outer row that n < β n0 marks is taken from the surface.
         let outer = (0..x.len()).filter(|&k| x[k].x < 1.0 || x[k].y < 1.0 || x[k].x > 19.0 || x[k].y > 19.0);
         assert!(outer.into_iter().all(|k| fs[k] || !plain[k]));
+    }
+
+    /// The density ratio summed in the criteria's pass has the bits of its
+    /// own pass, and the marks are the criteria's own: MPS and ISPH, a
+    /// jittered column with walls under it, a list of many strips.
+    #[test]
+    fn the_density_in_the_criteria_s_pass_has_the_bits_of_its_own() {
+        use crate::scene::{IsphMethod, Method, MpsMethod};
+        use crate::solver::Discretisation;
+        let l0 = 0.01;
+        let mut s = 0x2545_f491_u64;
+        let mut unit = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut x, mut kind) = (Vec::new(), Vec::new());
+        for row in 0..90 {
+            for col in 0..40 {
+                let wall = row < 3;
+                let j = if wall { 0.0 } else { 0.3 * l0 };
+                x.push(Vec3::new(
+                    (col as f64 + 0.5) * l0 + j * (unit() - 0.5),
+                    (row as f64 + 0.5) * l0 + j * (unit() - 0.5),
+                    0.0,
+                ));
+                kind.push(match row {
+                    0 => Kind::Dummy,
+                    1 | 2 => Kind::Wall,
+                    _ => Kind::Fluid,
+                });
+            }
+        }
+        let domain = Domain::new(
+            Dim::Two,
+            Vec3::new(-0.05, -0.05, 0.0),
+            Vec3::new(0.45, 1.0, 0.0),
+            [false; 3],
+        );
+        for method in [Method::Mps(MpsMethod::default()), Method::Isph(IsphMethod::default())] {
+            let disc = Discretisation::new(&method, Dim::Two, l0).unwrap();
+            let mut cells = CellList::new(&domain, disc.radius).unwrap();
+            let mut list = PairList::default();
+            cells.pair_list(&x, &mut list).unwrap();
+            assert!(list.strip_count() >= 4, "{} strips", list.strip_count());
+            let det = SurfaceDetector::new(disc.shape.clone(), &FreeSurface::default(), Dim::Two, l0);
+            let n = x.len();
+            let (mut fs, mut ratio) = (vec![false; n], vec![0.0; n]);
+            let alone = det.detect(list.all(), (&kind, n), &mut fs, &mut Workspace::default());
+            disc.density_ratio(list.all(), &mut ratio);
+            let (mut fs2, mut ratio2) = (vec![true; n], vec![0.0; n]);
+            let term = disc.density_term();
+            let both = det.detect_with_density(
+                list.all(),
+                (&kind, n),
+                &mut fs2,
+                &mut Workspace::default(),
+                (&term, &mut ratio2),
+            );
+            assert_eq!(fs, fs2);
+            assert_eq!((alone.marked, alone.kept_inside), (both.marked, both.kept_inside));
+            assert!(alone.marked >= 40, "{} marked", alone.marked);
+            let differ = (0..n).filter(|&i| ratio[i].to_bits() != ratio2[i].to_bits()).count();
+            assert_eq!(differ, 0, "{differ} density ratios of {n} differ");
+        }
     }
 }

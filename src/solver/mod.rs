@@ -39,7 +39,7 @@ use crate::scene::{
 };
 use crate::workspace::Workspace;
 use anyhow::{bail, Result};
-use free_surface::{SurfaceCounts, SurfaceDetector};
+use free_surface::SurfaceDetector;
 use nalgebra::Matrix3;
 use rayon::prelude::*;
 use std::time::Instant;
@@ -49,8 +49,11 @@ use viscous::{ExplicitLimit, ImplicitViscous};
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct StageTimes {
     pub neighbours: f64,
+    /// The density ratio, and with a free surface the sums of its criteria
+    /// (one pass over the pairs for both).
     pub density: f64,
     pub viscous: f64,
+    /// The free surface's marks from those sums, the unknowns and the dry walls.
     pub free_surface: f64,
     pub ppe_assembly: f64,
     pub ppe_setup: f64,
@@ -521,11 +524,22 @@ impl<'s> Projection<'s> {
         }
         self.times.neighbours += t.elapsed().as_secs_f64();
 
-        // 2. Number density n* (eq. 33) or SPH density (eq. 35), where needed.
+        // 2. Number density n* (eq. 33) or SPH density (eq. 35), where needed;
+        // with a free surface, its criteria summed in the same pass (stage 4
+        // reads them; nothing before it reads the particles' marks).
         let t = Instant::now();
+        let mut surface = None;
         if self.stages.density {
             self.runs.density += 1;
-            self.disc.density_ratio(self.pairs.all(), &mut self.ratio);
+            match self.surface.as_ref() {
+                Some(det) => {
+                    let (kind, term) = ((&state.kind[..], owned), self.disc.density_term());
+                    let (out, work) = (&mut state.free_surface, &mut self.work);
+                    surface =
+                        Some(det.detect_with_density(self.pairs.all(), kind, out, work, (&term, &mut self.ratio)));
+                }
+                None => self.disc.density_ratio(self.pairs.all(), &mut self.ratio),
+            }
         } else {
             self.ratio.fill(1.0);
         }
@@ -600,12 +614,14 @@ impl<'s> Projection<'s> {
 
         // 4. Free surface: P = 0 where n* < β n0 (only scenes with a free surface).
         let t = Instant::now();
-        let mut surface = SurfaceCounts::default();
         if let Some(det) = self.surface.as_ref() {
             self.runs.free_surface += 1;
-            let kind = (&state.kind[..], owned);
-            surface = det.detect(self.pairs.all(), kind, &mut state.free_surface, &mut self.work);
+            if surface.is_none() {
+                let kind = (&state.kind[..], owned);
+                surface = Some(det.detect(self.pairs.all(), kind, &mut state.free_surface, &mut self.work));
+            }
         }
+        let surface = surface.unwrap_or_default();
         // The unknowns: fluid and wall particles off the free surface; with
         // mirror walls the wall particles are images of the fluid, not unknowns.
         let walls_have_rows = !self.mirror_walls;
