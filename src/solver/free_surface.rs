@@ -45,6 +45,7 @@ pub struct SurfaceDetector {
     /// The centroid-offset threshold `a l0` (0: no asymmetry test).
     asymmetry: f64,
     dry_wall: DryWall,
+    dim: Dim,
 }
 
 /// What the detector found, for the time series.
@@ -76,6 +77,7 @@ impl SurfaceDetector {
             neighbour_ratio: fs.neighbour_ratio,
             asymmetry: fs.asymmetry * l0,
             dry_wall: fs.dry_wall,
+            dim,
         }
     }
 
@@ -89,7 +91,20 @@ impl SurfaceDetector {
         out: &mut [bool],
         work: &mut Workspace,
     ) -> SurfaceCounts {
-        let [acc] = work.lend([kind.len()], self.start());
+        match self.dim {
+            Dim::Two => self.detect_in::<2>(pairs, (kind, owned), out, work),
+            Dim::Three => self.detect_in::<3>(pairs, (kind, owned), out, work),
+        }
+    }
+
+    fn detect_in<const D: usize>(
+        &self,
+        pairs: PairView<'_>,
+        (kind, owned): (&[Kind], usize),
+        out: &mut [bool],
+        work: &mut Workspace,
+    ) -> SurfaceCounts {
+        let [acc] = work.lend([kind.len()], self.start::<D>());
         pairs.for_each_pair(acc, SurfaceSums::default(), SurfaceSums::add, |p, ai, aj| {
             self.add_pair(kind, p, ai, aj)
         });
@@ -105,9 +120,23 @@ impl SurfaceDetector {
         (kind, owned): (&[Kind], usize),
         out: &mut [bool],
         work: &mut Workspace,
+        with: (&DensityTerm<'_>, &mut [f64]),
+    ) -> SurfaceCounts {
+        match self.dim {
+            Dim::Two => self.detect_with_density_in::<2>(pairs, (kind, owned), out, work, with),
+            Dim::Three => self.detect_with_density_in::<3>(pairs, (kind, owned), out, work, with),
+        }
+    }
+
+    fn detect_with_density_in<const D: usize>(
+        &self,
+        pairs: PairView<'_>,
+        (kind, owned): (&[Kind], usize),
+        out: &mut [bool],
+        work: &mut Workspace,
         (density, ratio): (&DensityTerm<'_>, &mut [f64]),
     ) -> SurfaceCounts {
-        let [acc] = work.lend([kind.len()], (density.self_w, self.start()));
+        let [acc] = work.lend([kind.len()], (density.self_w, self.start::<D>()));
         pairs.for_each_pair_with(
             acc,
             (0.0, SurfaceSums::default()),
@@ -127,7 +156,7 @@ impl SurfaceDetector {
     }
 
     /// A particle's sums before its pairs: its own weight.
-    fn start(&self) -> SurfaceSums {
+    fn start<const D: usize>(&self) -> SurfaceSums<D> {
         SurfaceSums {
             sum: self.self_w,
             ..SurfaceSums::default()
@@ -136,7 +165,7 @@ impl SurfaceDetector {
 
     /// One pair's terms in its particles' sums.
     #[inline]
-    fn add_pair(&self, kind: &[Kind], p: &Pair, ai: &mut SurfaceSums, aj: &mut SurfaceSums) {
+    fn add_pair<const D: usize>(&self, kind: &[Kind], p: &Pair, ai: &mut SurfaceSums<D>, aj: &mut SurfaceSums<D>) {
         if p.r() >= self.radius {
             return;
         }
@@ -150,8 +179,10 @@ impl SurfaceDetector {
         // The centroid's own weight is smooth whatever the density shape: a
         // singular weight would make it the nearest neighbour's position.
         let ws = (1.0 - q) * (1.0 - q);
-        ai.offset += ws * p.dx;
-        aj.offset -= ws * p.dx;
+        for k in 0..D {
+            ai.offset[k] += ws * p.dx[k];
+            aj.offset[k] -= ws * p.dx[k];
+        }
         ai.smooth += ws;
         aj.smooth += ws;
         ai.fluid += u32::from(kind[j] == Kind::Fluid);
@@ -159,9 +190,9 @@ impl SurfaceDetector {
     }
 
     /// The criteria on each particle's sums `acc(i)`.
-    fn classify<'a>(
+    fn classify<'a, const D: usize>(
         &self,
-        acc: impl Fn(usize) -> &'a SurfaceSums + Sync,
+        acc: impl Fn(usize) -> &'a SurfaceSums<D> + Sync,
         (kind, owned): (&[Kind], usize),
         out: &mut [bool],
     ) -> SurfaceCounts {
@@ -184,7 +215,7 @@ impl SurfaceDetector {
                         let candidate = low || (a.count as f64) < min_count;
                         let balanced = self.asymmetry > 0.0
                             && a.fluid > 4
-                            && (a.offset / a.smooth.max(f64::MIN_POSITIVE)).norm() < self.asymmetry;
+                            && (a.offset_3d() / a.smooth.max(f64::MIN_POSITIVE)).norm() < self.asymmetry;
                         kept = candidate && balanced;
                         candidate && !balanced
                     }
@@ -197,23 +228,44 @@ impl SurfaceDetector {
     }
 }
 
-/// Per particle: `Σ w`, neighbour count, `Σ ω (x_j − x_i)`, `Σ ω`, fluid neighbours.
-#[derive(Clone, Copy, Debug, Default)]
-struct SurfaceSums {
+/// Per particle: `Σ w`, neighbour count, `Σ ω (x_j − x_i)` (its `D`
+/// components: 40 bytes in 2D, where a third would always be 0), `Σ ω`,
+/// fluid neighbours.
+#[derive(Clone, Copy, Debug)]
+struct SurfaceSums<const D: usize> {
     sum: f64,
     count: u32,
-    offset: Vec3,
+    offset: [f64; D],
     smooth: f64,
     fluid: u32,
 }
 
-impl SurfaceSums {
-    fn add(&mut self, o: SurfaceSums) {
+impl<const D: usize> Default for SurfaceSums<D> {
+    fn default() -> Self {
+        SurfaceSums {
+            sum: 0.0,
+            count: 0,
+            offset: [0.0; D],
+            smooth: 0.0,
+            fluid: 0,
+        }
+    }
+}
+
+impl<const D: usize> SurfaceSums<D> {
+    fn add(&mut self, o: SurfaceSums<D>) {
         self.sum += o.sum;
         self.count += o.count;
-        self.offset += o.offset;
+        for k in 0..D {
+            self.offset[k] += o.offset[k];
+        }
         self.smooth += o.smooth;
         self.fluid += o.fluid;
+    }
+
+    /// The offset as a vector (0 along the third axis in 2D).
+    fn offset_3d(&self) -> Vec3 {
+        Vec3::from_fn(|k, _| if k < D { self.offset[k] } else { 0.0 })
     }
 }
 
