@@ -87,13 +87,38 @@ impl SurfaceDetector {
     pub fn detect(
         &self,
         pairs: PairView<'_>,
-        (kind, owned): (&[Kind], usize),
+        kind: (&[Kind], usize),
         out: &mut [bool],
         work: &mut Workspace,
     ) -> SurfaceCounts {
+        self.detect_in_dim(pairs, kind, out, work, None)
+    }
+
+    /// As `detect`, the density ratio summed in the same pass over the
+    /// pairs (one pass where there were two), each sum with the bits of its
+    /// own pass: `ratio` as `Discretisation::density_ratio` gives it.
+    pub fn detect_with_density(
+        &self,
+        pairs: PairView<'_>,
+        kind: (&[Kind], usize),
+        out: &mut [bool],
+        work: &mut Workspace,
+        with: (&DensityTerm<'_>, &mut [f64]),
+    ) -> SurfaceCounts {
+        self.detect_in_dim(pairs, kind, out, work, Some(with))
+    }
+
+    fn detect_in_dim(
+        &self,
+        pairs: PairView<'_>,
+        kind: (&[Kind], usize),
+        out: &mut [bool],
+        work: &mut Workspace,
+        with: Option<(&DensityTerm<'_>, &mut [f64])>,
+    ) -> SurfaceCounts {
         match self.dim {
-            Dim::Two => self.detect_in::<2>(pairs, (kind, owned), out, work),
-            Dim::Three => self.detect_in::<3>(pairs, (kind, owned), out, work),
+            Dim::Two => self.detect_in::<2>(pairs, kind, out, work, with),
+            Dim::Three => self.detect_in::<3>(pairs, kind, out, work, with),
         }
     }
 
@@ -103,39 +128,15 @@ impl SurfaceDetector {
         (kind, owned): (&[Kind], usize),
         out: &mut [bool],
         work: &mut Workspace,
+        with: Option<(&DensityTerm<'_>, &mut [f64])>,
     ) -> SurfaceCounts {
-        let [acc] = work.lend([kind.len()], self.start::<D>());
-        pairs.for_each_pair(acc, SurfaceSums::default(), SurfaceSums::add, |p, ai, aj| {
-            self.add_pair(kind, p, ai, aj)
-        });
-        self.classify(|i| &acc[i], (kind, owned), out)
-    }
-
-    /// As `detect`, the density ratio summed in the same pass over the
-    /// pairs (one pass where there were two), each sum with the bits of its
-    /// own pass: `ratio` as `Discretisation::density_ratio` gives it.
-    pub fn detect_with_density(
-        &self,
-        pairs: PairView<'_>,
-        (kind, owned): (&[Kind], usize),
-        out: &mut [bool],
-        work: &mut Workspace,
-        with: (&DensityTerm<'_>, &mut [f64]),
-    ) -> SurfaceCounts {
-        match self.dim {
-            Dim::Two => self.detect_with_density_in::<2>(pairs, (kind, owned), out, work, with),
-            Dim::Three => self.detect_with_density_in::<3>(pairs, (kind, owned), out, work, with),
-        }
-    }
-
-    fn detect_with_density_in<const D: usize>(
-        &self,
-        pairs: PairView<'_>,
-        (kind, owned): (&[Kind], usize),
-        out: &mut [bool],
-        work: &mut Workspace,
-        (density, ratio): (&DensityTerm<'_>, &mut [f64]),
-    ) -> SurfaceCounts {
+        let Some((density, ratio)) = with else {
+            let [acc] = work.lend([kind.len()], self.start::<D>());
+            pairs.for_each_pair(acc, SurfaceSums::default(), SurfaceSums::add, |p, ai, aj| {
+                self.add_pair(kind, p, ai, aj)
+            });
+            return self.classify(|i| &acc[i], (kind, owned), out);
+        };
         let [acc] = work.lend([kind.len()], (density.self_w, self.start::<D>()));
         pairs.for_each_pair_with(
             acc,
