@@ -219,6 +219,7 @@ impl<'s> Projection<'s> {
             viscous: scene.fluid.viscosity > 0.0,
             body_force: explicit_force.norm() > 0.0,
             free_surface: scene.has_free_surface(),
+            // With a free surface, the density's pass also sums its criteria.
             density: scene.has_free_surface() || scene.pressure.source != Source::Divergence,
             walls: setup.has_walls,
             shifting: scene.shifting.is_some(),
@@ -614,13 +615,9 @@ impl<'s> Projection<'s> {
 
         // 4. Free surface: P = 0 where n* < β n0 (only scenes with a free surface).
         let t = Instant::now();
-        if let Some(det) = self.surface.as_ref() {
-            self.runs.free_surface += 1;
-            if surface.is_none() {
-                let kind = (&state.kind[..], owned);
-                surface = Some(det.detect(self.pairs.all(), kind, &mut state.free_surface, &mut self.work));
-            }
-        }
+        // The marks and counts came from the density's pass (stage 2).
+        debug_assert_eq!(surface.is_some(), self.surface.is_some());
+        self.runs.free_surface += usize::from(self.surface.is_some());
         let surface = surface.unwrap_or_default();
         // The unknowns: fluid and wall particles off the free surface; with
         // mirror walls the wall particles are images of the fluid, not unknowns.

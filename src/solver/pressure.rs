@@ -1098,7 +1098,9 @@ fn merge_in_order(order: &[u8], cols: &[i32], vals: &[f64], merged: &mut Vec<(i3
 }
 
 /// An array lent to the rows' tasks, each its own stretch of it (the
-/// merge's slots, by `row_ptr`).
+/// merge's slots, by `row_ptr`), as `pair_list`'s `Shared` lends elements:
+/// no slice a row is made (at 10⁶ rows, three arrays of them would be 48
+/// bytes a particle).
 struct RowStretches<'a, T> {
     start: *mut T,
     len: usize,
