@@ -342,8 +342,10 @@ pub fn collisions(pairs: PairView<'_>, (id, kind): (&[u32], &[Kind]), u: &mut [V
         (a.min(b), a.max(b))
     };
     // Every pair read, few kept: on every core (the order of `close` does not
-    // matter, it is sorted by the ids next).
-    let mut close: Vec<Pair> = pairs.par_filter(|p| p.r() < distance && p.r() > 0.0);
+    // matter, it is sorted by the ids next). `r < distance` only where `r²`
+    // is below `distance²` (and its rounding): the square root only there.
+    let below = distance * distance * (1.0 + 1e-12);
+    let mut close: Vec<Pair> = pairs.par_filter(|p| p.dx.norm_squared() < below && p.r() < distance && p.r() > 0.0);
     close.sort_unstable_by_key(|p| key(p));
     let mut count = 0;
     for p in close {
