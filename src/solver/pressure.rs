@@ -877,20 +877,50 @@ fn pin_floating_groups(
 
 /// The rows (one rank's every row) that a known value
 /// reaches through the pattern: from the rows that touch one (`touches`),
-/// each reached row's columns, and theirs. The search runs on every core:
-/// a row is claimed by an atomic flag, and a search whose stack grows past
-/// [`SEARCH_SHARE`] hands rows to another task. What is reached is a set,
-/// the same whatever the order of the search.
+/// each reached row's columns, and theirs. What is reached is a set, the
+/// same whatever the order of the search, on every core.
+///
+/// Two sweeps over the rows in their order, backward then forward, first
+/// reach each row that has a reached column by then: rows read in the
+/// order they are stored, where a search jumps from row to row (in the dam
+/// break at 1.1·10⁵ they reach every row, in under a third of the search's
+/// time). Then each row left with a reached column is claimed,
+/// and the search goes on from those: a claimed row is held by an atomic
+/// flag, and a search whose stack grows past [`SEARCH_SHARE`] hands rows to
+/// another task. Nothing is missed: a row left out at the end with a
+/// reached column `c` would have been claimed if the sweeps reached `c`,
+/// and otherwise the search read `c`'s row, which holds it (the pattern is
+/// symmetric).
 fn reached_rows(rows: Rows<'_>, touches: &[bool]) -> Vec<bool> {
     let mut reached = touches.to_vec();
-    let seeds: Vec<usize> = (0..reached.len())
+    let flags = as_atomic_bool(&mut reached);
+    let seen = |k: usize| flags[k].load(Ordering::Relaxed);
+    let joins = |k: usize| !seen(k) && rows.row(k).iter().any(|&c| seen(c as usize));
+    let sweep = |k: usize| {
+        if joins(k) {
+            flags[k].store(true, Ordering::Relaxed);
+        }
+    };
+    let all = 0..rows.count();
+    all.clone()
+        .into_par_iter()
+        .rev()
+        .with_min_len(MIN_PARTICLES_PER_TASK)
+        .for_each(sweep);
+    all.clone()
         .into_par_iter()
         .with_min_len(MIN_PARTICLES_PER_TASK)
-        .filter(|&k| touches[k])
+        .for_each(sweep);
+    let claimed: Vec<usize> = all
+        .into_par_iter()
+        .with_min_len(MIN_PARTICLES_PER_TASK)
+        .filter(|&k| joins(k))
         .collect();
-    let flags = as_atomic_bool(&mut reached);
+    for &k in &claimed {
+        flags[k].store(true, Ordering::Relaxed);
+    }
     rayon::scope(|s| {
-        for chunk in seeds.chunks(SEARCH_SHARE) {
+        for chunk in claimed.chunks(SEARCH_SHARE) {
             let stack = chunk.to_vec();
             s.spawn(move |s| search_task(s, rows, flags, stack));
         }
@@ -1159,7 +1189,9 @@ fn shell_word(w: &str) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::{merge_in_order, pin_floating_groups, shell_word, PcHistory, ReusePolicy, NO_ENTRY};
+    use super::{
+        merge_in_order, pin_floating_groups, reached_rows, shell_word, PcHistory, ReusePolicy, Rows, NO_ENTRY,
+    };
 
     /// The first solve (1-based) after which the rule says to coarsen
     /// aggressively, for rebuild flags `flags` (`1`: rebuilt), if any.
@@ -1243,6 +1275,84 @@ mod tests {
         assert_eq!(vals[..7], before[..7]);
         assert_eq!(vals[7..], [1.0, 0.0, 0.0, 1.0]);
         assert_eq!(rhs, [1.0, 2.0, 3.0, 40.0, 50.0]);
+    }
+
+    /// The rows of a symmetric pattern given by its edges (each row holds
+    /// its diagonal), in CSR with sorted columns.
+    fn pattern(m: usize, edges: &[(usize, usize)]) -> (Vec<i32>, Vec<i32>) {
+        let mut rows: Vec<Vec<i32>> = (0..m).map(|k| vec![k as i32]).collect();
+        for &(a, b) in edges {
+            rows[a].push(b as i32);
+            rows[b].push(a as i32);
+        }
+        let mut ptr = vec![0];
+        let mut cols = Vec::new();
+        for mut r in rows {
+            r.sort_unstable();
+            r.dedup();
+            cols.extend(r);
+            ptr.push(cols.len() as i32);
+        }
+        (ptr, cols)
+    }
+
+    /// What a plain search from the touching rows reaches.
+    fn reached_by_search(ptr: &[i32], cols: &[i32], touches: &[bool]) -> Vec<bool> {
+        let mut reached = touches.to_vec();
+        let mut stack: Vec<usize> = (0..touches.len()).filter(|&k| touches[k]).collect();
+        while let Some(k) = stack.pop() {
+            for &c in &cols[ptr[k] as usize..ptr[k + 1] as usize] {
+                if !reached[c as usize] {
+                    reached[c as usize] = true;
+                    stack.push(c as usize);
+                }
+            }
+        }
+        reached
+    }
+
+    #[test]
+    fn the_sweeps_and_the_search_reach_what_a_search_alone_does() {
+        let reach = |ptr: &[i32], cols: &[i32], touches: &[bool]| {
+            let rows = Rows {
+                start: ptr,
+                len: None,
+                cols,
+            };
+            reached_rows(rows, touches)
+        };
+        // A path 0–9–1–8–2–7–3–6–4–5 that turns back in the rows' order at
+        // every step: the two sweeps reach 9, 1 and 8, the search the rest;
+        // rows 10–11 a pair on their own.
+        let path = [0, 9, 1, 8, 2, 7, 3, 6, 4, 5];
+        let mut edges: Vec<(usize, usize)> = path.windows(2).map(|w| (w[0], w[1])).collect();
+        edges.push((10, 11));
+        let (ptr, cols) = pattern(12, &edges);
+        let mut touches = [false; 12];
+        touches[0] = true;
+        let mut expect = [true; 12];
+        expect[10..].fill(false);
+        assert_eq!(reach(&ptr, &cols, &touches), expect);
+        // Random sparse patterns (a seeded generator), groups of every size.
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = |n: usize| {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            ((state >> 33) % n as u64) as usize
+        };
+        for round in 0..200 {
+            let m = 1 + next(60);
+            let edges: Vec<(usize, usize)> = (0..next(2 * m)).map(|_| (next(m), next(m))).collect();
+            let touches: Vec<bool> = (0..m).map(|_| next(8) == 0).collect();
+            let (ptr, cols) = pattern(m, &edges);
+            let want = reached_by_search(&ptr, &cols, &touches);
+            assert_eq!(
+                reach(&ptr, &cols, &touches),
+                want,
+                "round {round}: {m} rows, edges {edges:?}"
+            );
+        }
     }
 
     #[test]
