@@ -472,10 +472,9 @@ impl<'s> PressureSolver<'s> {
                 out
             }
         };
-        // The right-hand side and the guess straight into PETSc's vectors,
-        // the diagonal into its slot (with its column, the row's own).
+        // The right-hand side straight into PETSc's vector, the diagonal
+        // into its slot (with its column, the row's own).
         let mut b = Vector::new(self.session, local)?;
-        let mut x = Vector::new(self.session, local)?;
         self.touches_known.clear();
         self.touches_known.resize(local, false);
         let start_guess: &[f64] = p;
@@ -485,34 +484,39 @@ impl<'s> PressureSolver<'s> {
             let touches = &mut self.touches_known[..];
             let row_ptr = &row_ptr[..];
             b.write(|rhs| {
-                x.write(|guess| {
-                    rhs.par_iter_mut()
-                        .zip(guess.par_iter_mut())
-                        .zip(touches.par_iter_mut())
-                        .enumerate()
-                        .with_min_len(MIN_PARTICLES_PER_TASK)
-                        .for_each(|(k, ((b, g), t))| {
-                            let i = particle_of[k] as usize;
-                            let s = whole(i);
-                            // A particle with no neighbour in the Laplacian's support: its known value.
-                            let d;
-                            (d, *b) = if s.diag <= 0.0 {
-                                (1.0, known[i])
-                            } else {
-                                (s.diag, -source[i] + s.known)
-                            };
-                            let a = row_ptr[k] as usize;
-                            cols[a].store((first + k) as i32, Ordering::Relaxed);
-                            vals[a].store(d.to_bits(), Ordering::Relaxed);
-                            *g = start_guess[i];
-                            *t = s.touches;
-                        })
-                })
-            })??;
+                rhs.par_iter_mut()
+                    .zip(touches.par_iter_mut())
+                    .enumerate()
+                    .with_min_len(MIN_PARTICLES_PER_TASK)
+                    .for_each(|(k, (b, t))| {
+                        let i = particle_of[k] as usize;
+                        let s = whole(i);
+                        // A particle with no neighbour in the Laplacian's support: its known value.
+                        let d;
+                        (d, *b) = if s.diag <= 0.0 {
+                            (1.0, known[i])
+                        } else {
+                            (s.diag, -source[i] + s.known)
+                        };
+                        let a = row_ptr[k] as usize;
+                        cols[a].store((first + k) as i32, Ordering::Relaxed);
+                        vals[a].store(d.to_bits(), Ordering::Relaxed);
+                        *t = s.touches;
+                    })
+            })?;
         }
         // The row sums are dead, and the stages' scratch idle until the
         // correction: freed before the merge, the AMG setup and the solve.
         work.release();
+        // The guess after them (not beside them: 8 bytes a row off the peak).
+        let mut x = Vector::new(self.session, local)?;
+        x.write(|guess| {
+            guess
+                .par_iter_mut()
+                .enumerate()
+                .with_min_len(MIN_PARTICLES_PER_TASK)
+                .for_each(|(k, g)| *g = start_guess[particle_of[k] as usize])
+        })?;
         // Row lengths after merging repeats, then the compact arrays. A row
         // whose slots hold what the last matrix's row of the same number held
         // (a step's neighbours are mostly the last step's, in the same order)
