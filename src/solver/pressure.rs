@@ -616,7 +616,7 @@ impl<'s> PressureSolver<'s> {
                 cols: &cols,
             };
             let reached = if size == 1 {
-                reached_rows(rows, &self.touches_known)
+                reached_rows(rows, 0, &self.touches_known)
             } else {
                 reached_across(self.session, first, rows, &self.touches_known)?
             };
@@ -875,31 +875,33 @@ fn pin_floating_groups(
         len: None,
         cols,
     };
-    let reached = reached_rows(rows, touches);
+    let reached = reached_rows(rows, 0, touches);
     pin_unreached((rows, vals), 0, &reached, pinned, rhs)
 }
 
-/// The rows (one rank's every row) that a known value
-/// reaches through the pattern: from the rows that touch one (`touches`),
-/// each reached row's columns, and theirs. What is reached is a set, the
-/// same whatever the order of the search, on every core.
+/// The rows of this rank (numbered from `first`) that a known value
+/// reaches through the pattern, within this rank's rows: from the rows
+/// that touch one (`touches`), each reached row's columns among this
+/// rank's rows, and theirs (another rank's columns are left to
+/// [`reached_across`]). What is reached is a set, the same whatever the
+/// order of the search, on every core.
 ///
 /// Two sweeps over the rows in their order, backward then forward, first
 /// reach each row that has a reached column by then: rows read in the
 /// order they are stored, where a search jumps from row to row (in the dam
 /// break at 1.1·10⁵ they reach every row, in under a third of the search's
-/// time). Then each row left with a reached column is claimed,
-/// and the search goes on from those: a claimed row is held by an atomic
-/// flag, and a search whose stack grows past [`SEARCH_SHARE`] hands rows to
-/// another task. Nothing is missed: a row left out at the end with a
-/// reached column `c` would have been claimed if the sweeps reached `c`,
-/// and otherwise the search read `c`'s row, which holds it (the pattern is
+/// time). Then each row left with a reached column is claimed, and the
+/// search goes on from those: a claimed row is held by an atomic flag, and
+/// a search whose stack grows past [`SEARCH_SHARE`] hands rows to another
+/// task. Nothing is missed: a row left out at the end with a reached
+/// column `c` would have been claimed if the sweeps reached `c`, and
+/// otherwise the search read `c`'s row, which holds it (the pattern is
 /// symmetric).
-fn reached_rows(rows: Rows<'_>, touches: &[bool]) -> Vec<bool> {
+fn reached_rows(rows: Rows<'_>, first: usize, touches: &[bool]) -> Vec<bool> {
     let mut reached = touches.to_vec();
     let flags = as_atomic_bool(&mut reached);
-    let seen = |k: usize| flags[k].load(Ordering::Relaxed);
-    let joins = |k: usize| !seen(k) && rows.row(k).iter().any(|&c| seen(c as usize));
+    let here = Here { first, flags };
+    let joins = |k: usize| !here.seen_row(k) && rows.row(k).iter().any(|&c| here.seen(c));
     let sweep = |k: usize| {
         if joins(k) {
             flags[k].store(true, Ordering::Relaxed);
@@ -926,29 +928,57 @@ fn reached_rows(rows: Rows<'_>, touches: &[bool]) -> Vec<bool> {
     rayon::scope(|s| {
         for chunk in claimed.chunks(SEARCH_SHARE) {
             let stack = chunk.to_vec();
-            s.spawn(move |s| search_task(s, rows, flags, stack));
+            s.spawn(move |s| search_task(s, rows, here, stack));
         }
     });
     reached
+}
+
+/// This rank's rows' flags in a search (the first row numbered `first`).
+#[derive(Clone, Copy)]
+struct Here<'a> {
+    first: usize,
+    flags: &'a [AtomicBool],
+}
+
+impl Here<'_> {
+    /// The flag of column `c`, if it is one of this rank's rows.
+    #[inline]
+    fn flag(&self, c: i32) -> Option<&AtomicBool> {
+        (c as usize).checked_sub(self.first).and_then(|l| self.flags.get(l))
+    }
+
+    /// Whether column `c` is one of this rank's rows, reached.
+    #[inline]
+    fn seen(&self, c: i32) -> bool {
+        self.flag(c).is_some_and(|f| f.load(Ordering::Relaxed))
+    }
+
+    /// Whether this rank's row `k` is reached.
+    #[inline]
+    fn seen_row(&self, k: usize) -> bool {
+        self.flags[k].load(Ordering::Relaxed)
+    }
 }
 
 /// Rows a search task hands on at a time (and starts with).
 const SEARCH_SHARE: usize = 1024;
 
 /// One task of [`reached_rows`]: searches on from `stack`, whose rows are
-/// claimed already; claims each column of theirs not yet reached (one
-/// rank's rows: every column is a row of `reached`).
-fn search_task<'a>(s: &rayon::Scope<'a>, rows: Rows<'a>, reached: &'a [AtomicBool], mut stack: Vec<usize>) {
+/// claimed already; claims each column of theirs among this rank's rows
+/// not yet reached.
+fn search_task<'a>(s: &rayon::Scope<'a>, rows: Rows<'a>, here: Here<'a>, mut stack: Vec<usize>) {
     while let Some(k) = stack.pop() {
         for &c in rows.row(k) {
-            let flag = &reached[c as usize];
-            if !flag.load(Ordering::Relaxed) && !flag.swap(true, Ordering::Relaxed) {
-                stack.push(c as usize);
+            if let Some(flag) = here.flag(c) {
+                if !flag.load(Ordering::Relaxed) && !flag.swap(true, Ordering::Relaxed) {
+                    stack.push(c as usize - here.first);
+                }
             }
         }
         if stack.len() >= 2 * SEARCH_SHARE {
             let share: Vec<usize> = stack.drain(..SEARCH_SHARE).collect();
-            s.spawn(move |s| search_task(s, rows, reached, share));
+            s.spawn(move |s| search_task(s, rows, here, share));
         }
     }
 }
@@ -991,11 +1021,7 @@ fn reached_across(session: &Session, first: usize, rows: Rows<'_>, touches: &[bo
     let m = rows.count();
     let (rank, size) = (session.rank(), session.size());
     let own = first as i32..(first + m) as i32;
-    let mut reached = touches.to_vec();
-    let mut stack: Vec<usize> = (0..m).filter(|&k| reached[k]).collect();
-    // The other ranks' rows this search reaches wait in `pending` for the rounds.
-    let mut pending = Vec::new();
-    search_on(rows, first, &mut reached, &mut stack, |c| pending.push(c));
+    let mut reached = reached_rows(rows, first, touches);
     let whole = reached.iter().all(|&r| r);
     // A row next to another rank's: its columns are sorted, so its first or
     // its last is another rank's.
@@ -1005,14 +1031,15 @@ fn reached_across(session: &Session, first: usize, rows: Rows<'_>, touches: &[bo
             .zip(row.last())
             .is_some_and(|(a, e)| !(own.contains(a) && own.contains(e)))
     };
+    // The other ranks' rows next to the reached ones wait in `pending` for the rounds.
+    let pending: Vec<i32> = (0..m)
+        .filter(|&k| reached[k] && next_to_other(k))
+        .flat_map(|k| rows.row(k).iter().copied().filter(|c| !own.contains(c)))
+        .collect();
+    let mut stack = Vec::new();
     let assumed = (!whole).then(|| {
-        let mut assumed = reached.clone();
-        let mut stack: Vec<usize> = (0..m).filter(|&k| !assumed[k] && next_to_other(k)).collect();
-        for &k in &stack {
-            assumed[k] = true;
-        }
-        search_on(rows, first, &mut assumed, &mut stack, |_| {});
-        assumed
+        let seeds: Vec<bool> = (0..m).map(|k| reached[k] || next_to_other(k)).collect();
+        reached_rows(rows, first, &seeds)
     });
     // One reduction: each rank's row count, and whether its own search
     // reached all its rows.
@@ -1323,7 +1350,7 @@ mod tests {
                 len: None,
                 cols,
             };
-            reached_rows(rows, touches)
+            reached_rows(rows, 0, touches)
         };
         // A path 0–9–1–8–2–7–3–6–4–5 that turns back in the rows' order at
         // every step: the two sweeps reach 9, 1 and 8, the search the rest;
@@ -1355,6 +1382,27 @@ mod tests {
                 reach(&ptr, &cols, &touches),
                 want,
                 "round {round}: {m} rows, edges {edges:?}"
+            );
+            // The same rows as one rank's, numbered from 7, with columns of
+            // other ranks' rows around them (which the search leaves alone).
+            let first = 7;
+            let (mut ptr7, mut cols7) = (vec![0], Vec::new());
+            for k in 0..m {
+                let row = &cols[ptr[k] as usize..ptr[k + 1] as usize];
+                cols7.push(next(first) as i32);
+                cols7.extend(row.iter().map(|&c| c + first as i32));
+                cols7.push((first + m + next(5)) as i32);
+                ptr7.push(cols7.len() as i32);
+            }
+            let rows = Rows {
+                start: &ptr7,
+                len: None,
+                cols: &cols7,
+            };
+            assert_eq!(
+                reached_rows(rows, first, &touches),
+                want,
+                "round {round}, from row {first}"
             );
         }
     }
