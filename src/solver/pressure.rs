@@ -1221,7 +1221,8 @@ fn shell_word(w: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::{
-        merge_in_order, pin_floating_groups, reached_rows, shell_word, PcHistory, ReusePolicy, Rows, NO_ENTRY,
+        merge_in_order, pin_floating_groups, reached_rows, search_on, shell_word, PcHistory, ReusePolicy, Rows,
+        NO_ENTRY,
     };
 
     /// The first solve (1-based) after which the rule says to coarsen
@@ -1327,18 +1328,16 @@ mod tests {
         (ptr, cols)
     }
 
-    /// What a plain search from the touching rows reaches.
+    /// What the plain search of one rank's rows ([`search_on`]) reaches from the touching rows.
     fn reached_by_search(ptr: &[i32], cols: &[i32], touches: &[bool]) -> Vec<bool> {
+        let rows = Rows {
+            start: ptr,
+            len: None,
+            cols,
+        };
         let mut reached = touches.to_vec();
         let mut stack: Vec<usize> = (0..touches.len()).filter(|&k| touches[k]).collect();
-        while let Some(k) = stack.pop() {
-            for &c in &cols[ptr[k] as usize..ptr[k + 1] as usize] {
-                if !reached[c as usize] {
-                    reached[c as usize] = true;
-                    stack.push(c as usize);
-                }
-            }
-        }
+        search_on(rows, 0, &mut reached, &mut stack, |_| {});
         reached
     }
 
