@@ -627,6 +627,24 @@ impl<'a> PairView<'a> {
         }
     }
 
+    /// [`PairView::target`] as the accumulator it names (0: `out`, 1: the
+    /// first spill, 2: the second) and the element in it, with no branch
+    /// between the first two: 41 % of the pairs cross into the next strip,
+    /// in no order a branch predictor follows.
+    #[inline(always)]
+    fn place(&self, k: usize, i: usize) -> (usize, usize) {
+        if self.list.strip_of.is_empty() {
+            return (0, i);
+        }
+        let d = (self.list.strip_of[i] as usize).wrapping_sub(k);
+        if d > 1 {
+            // Checked as `target` checks it (it stops on anything but a wrap).
+            let _ = self.target(k, i);
+            return (2, self.list.wrap_slot[i] as usize);
+        }
+        (d, i)
+    }
+
     /// Calls `f(pair, a, b)` for every pair, where `a` and `b` are
     /// the accumulators of its particles `i` and `j`: an element of `out`
     /// or of a spill (module comment), the spills starting at `identity`;
@@ -915,21 +933,12 @@ impl<'a> PairView<'a> {
             let visit = |p: &Pair, v: V, x: usize| {
                 let (i, j) = (p.i as usize, p.j as usize);
                 assert!(i != j && i < len && j < len, "pair ({i}, {j}) of {len} particles");
-                let (ti, tj) = (self.target(k, i), self.target(k, j));
+                let ((vi, xi), (vj, xj)) = (self.place(k, i), self.place(k, j));
                 // SAFETY: i ≠ j, both in bounds of their arrays (asserted; a `Wrap`
                 // target is in the last strip, which has its slot of the second
                 // spill); no other task writes the same element of the same array
                 // (module comment, checked by `target`).
-                let at = |t: Target, i: usize| match t {
-                    Target::Wrap => self.list.wrap_slot[i] as usize,
-                    _ => i,
-                };
-                let (a, b) = unsafe {
-                    (
-                        &mut *views[ti as usize].0.add(at(ti, i)),
-                        &mut *views[tj as usize].0.add(at(tj, j)),
-                    )
-                };
+                let (a, b) = unsafe { (&mut *views[vi].0.add(xi), &mut *views[vj].0.add(xj)) };
                 f(p, v, x < lead_end, a, b);
             };
             let mut values = [V::default(); BATCH];
