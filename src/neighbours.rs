@@ -358,15 +358,17 @@ impl CellList {
         }
         self.lead_of_slot = leading;
         self.inert_of_slot = inert_slots;
-        // The positions the search saw (wrapped into the box), by particle:
-        // each pair's `dx` is found again from them, bit for bit.
-        x.par_iter()
+        // The positions the search saw (wrapped into the box), by particle,
+        // `d` numbers each (no zero z in 2D): each pair's `dx` is found again
+        // from them, bit for bit.
+        // (Resized, not cleared: every number is written below, and a list
+        // of the same particles as the last is not filled twice.)
+        let d = self.dim.d();
+        pos.resize(x.len() * d, 0.0);
+        pos.par_chunks_mut(d)
+            .zip(x.par_iter())
             .with_min_len(crate::pair_list::MIN_PARTICLES_PER_TASK)
-            .map(|p| {
-                let w = self.wrapped(p);
-                Vec3::new(w[0], w[1], w[2])
-            })
-            .collect_into_vec(&mut pos);
+            .for_each(|(o, p)| o.copy_from_slice(&self.wrapped(p)[..d]));
         out.set_compact(keys, pos, self.length, self.dim.d());
         // Each particle's strip, from the cell it was binned in.
         let mut strip_of = out.take_strip_of();

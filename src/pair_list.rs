@@ -78,7 +78,8 @@ enum Store {
     /// into the box), by particle.
     Compact {
         keys: Vec<PairKey>,
-        pos: Vec<Vec3>,
+        /// `d` numbers a particle (16 bytes in 2D, not a `Vec3`'s 24).
+        pos: Vec<f64>,
         /// The image shift of each `code & 63` (a table: no branch a pair).
         shifts: Vec<[f64; 3]>,
         d: usize,
@@ -177,12 +178,13 @@ impl Store {
 /// the particle it met first, `dx_ab = x_b − (x_a − s)`, negated when that
 /// was `j` (an exact negation).
 #[inline(always)]
-fn resolve<const D: usize>(k: &PairKey, pos: &[Vec3], shifts: &[[f64; 3]]) -> Pair {
+fn resolve<const D: usize>(k: &PairKey, pos: &[f64], shifts: &[[f64; 3]]) -> Pair {
     let flipped = k.code & FLIPPED != 0;
     let (a, b) = if flipped { (k.j, k.i) } else { (k.i, k.j) };
     // × ±1 is exact: the negation of the search's `dx`, bit for bit.
     let sign = if flipped { -1.0 } else { 1.0 };
-    let (xa, xb, s) = (&pos[a as usize], &pos[b as usize], &shifts[(k.code & 63) as usize]);
+    let (a, b) = (a as usize * D, b as usize * D);
+    let (xa, xb, s) = (&pos[a..a + D], &pos[b..b + D], &shifts[(k.code & 63) as usize]);
     let mut dx = Vec3::zeros();
     for c in 0..D {
         dx[c] = sign * (xb[c] - (xa[c] - s[c]));
@@ -191,7 +193,7 @@ fn resolve<const D: usize>(k: &PairKey, pos: &[Vec3], shifts: &[[f64; 3]]) -> Pa
 }
 
 /// `resolve` for a batch of keys into `buf`.
-fn fill<const D: usize>(keys: &[PairKey], pos: &[Vec3], shifts: &[[f64; 3]], buf: &mut [Pair; BATCH]) {
+fn fill<const D: usize>(keys: &[PairKey], pos: &[f64], shifts: &[[f64; 3]], buf: &mut [Pair; BATCH]) {
     for (out, k) in buf.iter_mut().zip(keys) {
         *out = resolve::<D>(k, pos, shifts);
     }
@@ -373,7 +375,7 @@ impl PairList {
 
     /// The key and position buffers of the last compact list (emptied), to
     /// be refilled by the cell list and passed back to `set_compact`.
-    pub(crate) fn take_compact(&mut self) -> (Vec<PairKey>, Vec<Vec3>) {
+    pub(crate) fn take_compact(&mut self) -> (Vec<PairKey>, Vec<f64>) {
         match std::mem::take(&mut self.store) {
             Store::Compact { mut keys, pos, .. } => {
                 keys.clear();
@@ -384,8 +386,8 @@ impl PairList {
     }
 
     /// The pairs as keys into `pos` (the search's wrapped positions, by
-    /// particle) with the box lengths of its periodic images.
-    pub(crate) fn set_compact(&mut self, keys: Vec<PairKey>, pos: Vec<Vec3>, lengths: [f64; 3], d: usize) {
+    /// particle, `d` numbers each) with the box lengths of its periodic images.
+    pub(crate) fn set_compact(&mut self, keys: Vec<PairKey>, pos: Vec<f64>, lengths: [f64; 3], d: usize) {
         self.store = Store::Compact {
             keys,
             pos,
