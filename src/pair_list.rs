@@ -1176,12 +1176,31 @@ mod tests {
                 list.strip_count()
             );
             let mut wraps = 0;
+            let view = list.all();
             for (k, range) in list.strip_ranges().enumerate() {
                 for p in &list.pairs_in(range) {
                     for i in [p.i as usize, p.j as usize] {
-                        wraps += usize::from(list.target(k, i) == Target::Wrap);
+                        let t = list.target(k, i);
+                        wraps += usize::from(t == Target::Wrap);
+                        // The loops' index of the array and element: `target`'s.
+                        let placed = match t {
+                            Target::Own => (0, i),
+                            Target::Next => (1, i),
+                            Target::Wrap => (2, list.wrap_slot[i] as usize),
+                        };
+                        assert_eq!(view.place(k, i), placed, "strip {k}, particle {i}");
                     }
                 }
+            }
+            // A particle two strips ahead, or one behind, stops the loop.
+            for (k, s) in [(0, 2), (2, 1), (list.strip_count() - 1, 0)] {
+                let i = list.strip_of.iter().position(|&t| t as usize == s).unwrap();
+                let place = std::panic::AssertUnwindSafe(|| view.place(k, i));
+                let stopped = std::panic::catch_unwind(place).is_err();
+                assert!(
+                    stopped,
+                    "{dim:?} {periodic:?}: strip {k} wrote particle {i} of strip {s}"
+                );
             }
             // Pairs across the periodic seam of the strip axis, and only there.
             assert_eq!(
