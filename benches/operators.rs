@@ -3,7 +3,7 @@
 //! has (`RAYON_NUM_THREADS=1 cargo bench --bench operators` for one core).
 //! The last column is the floor the pair loops are measured against: the
 //! same Laplacian written by hand as one serial loop over the same pairs,
-//! in the list's order (README, "Where Taylor–Green's step goes").
+//! in the list's order (README, "The pair loops against a hand-written loop").
 
 use mpsph::geometry::Dim;
 use mpsph::kernels::{weight_by_name, Koshizuka, Weight};

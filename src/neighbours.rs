@@ -360,9 +360,9 @@ impl CellList {
         self.inert_of_slot = inert_slots;
         // The positions the search saw (wrapped into the box), by particle,
         // `d` numbers each (no zero z in 2D): each pair's `dx` is found again
-        // from them, bit for bit.
-        // (Resized, not cleared: every number is written below, and a list
-        // of the same particles as the last is not filled twice.)
+        // from them, bit for bit. Resized, not cleared: every number is
+        // written below, so a list of as many particles as the last is not
+        // filled twice.
         let d = self.dim.d();
         pos.resize(x.len() * d, 0.0);
         pos.par_chunks_mut(d)
