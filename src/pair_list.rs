@@ -321,20 +321,13 @@ impl Radial {
         }
     }
 
-    /// `g` or `l` of `c` at each pair's `r`, into `out` (as long): one call
-    /// through `c` for the batch.
+    /// `g` or `l` of `c` at each distance of `r`, into `out` (as long): one
+    /// call through `c` for a batch.
     #[inline]
-    pub fn of_pairs<C: PairCoefficients + ?Sized>(self, c: &C, pairs: &[Pair], out: &mut [f64]) {
-        let mut r = [0.0; BATCH];
-        for (pairs, out) in pairs.chunks(BATCH).zip(out.chunks_mut(BATCH)) {
-            for (r, p) in r.iter_mut().zip(pairs) {
-                *r = p.r();
-            }
-            let r = &r[..pairs.len()];
-            match self {
-                Radial::Grad => c.grad_radial_batch(r, out),
-                Radial::Lap => c.lap_radial_batch(r, out),
-            }
+    pub fn of_distances<C: PairCoefficients + ?Sized>(self, c: &C, r: &[f64], out: &mut [f64]) {
+        match self {
+            Radial::Grad => c.grad_radial_batch(r, out),
+            Radial::Lap => c.lap_radial_batch(r, out),
         }
     }
 }
@@ -663,13 +656,14 @@ impl<'a> PairView<'a> {
 
     /// As `for_each_pair`, `f` also given a number per pair that `pre` puts
     /// in `k[x]` for each batch of at most `BATCH` pairs beforehand (a
-    /// weight or kernel asked once a batch, see [`Radial::of_pairs`]).
+    /// weight or kernel asked once a batch at the batch's distances, see
+    /// [`Radial::of_distances`]).
     pub fn for_each_pair_with<T: Send + Sync + Copy>(
         &self,
         out: &mut [T],
         identity: T,
         combine: impl Fn(&mut T, T) + Sync,
-        pre: impl Fn(&[Pair], &mut [f64]) + Sync,
+        pre: impl Fn(&[f64], &mut [f64]) + Sync,
         f: impl Fn(&Pair, f64, &mut T, &mut T) + Sync,
     ) {
         self.combined_loop(out, (identity, combine), pre, move |p, v, _, a, b| f(p, v, a, b));
@@ -681,7 +675,7 @@ impl<'a> PairView<'a> {
         &self,
         out: &mut [T],
         sum: (T, impl Fn(&mut T, T) + Sync),
-        pre: impl Fn(&[Pair], &mut [f64]) + Sync,
+        pre: impl Fn(&[f64], &mut [f64]) + Sync,
         f: impl Fn(&Pair, f64, bool, &mut T, &mut T) + Sync,
     ) {
         self.combined_loop_of(&AllKeys, true, out, sum, pre, f);
@@ -695,7 +689,7 @@ impl<'a> PairView<'a> {
         with_dx: bool,
         out: &mut [T],
         (identity, combine): (T, impl Fn(&mut T, T) + Sync),
-        pre: impl Fn(&[Pair], &mut [f64]) + Sync,
+        pre: impl Fn(&[f64], &mut [f64]) + Sync,
         f: impl Fn(&Pair, f64, bool, &mut T, &mut T) + Sync,
     ) {
         if self.list.strip_of.is_empty() {
@@ -739,7 +733,7 @@ impl<'a> PairView<'a> {
 
     /// `for_each_pair` over the pairs where `c`'s radial function `which` is
     /// not zero, handing `f` its value `k(r)`: the loop of every pair
-    /// operator. `k` is asked a batch of pairs at a time ([`Radial::of_pairs`]).
+    /// operator. `k` is asked a batch of pairs at a time ([`Radial::of_distances`]).
     pub fn for_each_weighted_pair<T: Send + Sync + Copy, C: PairCoefficients + ?Sized>(
         &self,
         (c, which): (&C, Radial),
@@ -777,7 +771,7 @@ impl<'a> PairView<'a> {
         (identity, combine): (T, impl Fn(&mut T, T) + Sync),
         f: impl Fn(u32, u32, &mut T, &mut T) + Sync,
     ) {
-        let pre = |_: &[Pair], _: &mut [f64]| {};
+        let pre = |_: &[f64], _: &mut [f64]| {};
         let f = move |p: &Pair, _, _, a: &mut T, b: &mut T| f(p.i, p.j, a, b);
         self.combined_loop_of(&KeysWhere(keep), false, out, (identity, combine), pre, f);
     }
@@ -823,14 +817,11 @@ impl<'a> PairView<'a> {
         f: impl Fn(&Pair, (f64, f64), &mut T, &mut T) + Sync,
     ) {
         // A batch is at most BATCH pairs: `r` once, both functions at it.
-        let pre = |pairs: &[Pair], k: &mut [(f64, f64)]| {
-            let (mut r, mut l, mut g) = ([0.0; BATCH], [0.0; BATCH], [0.0; BATCH]);
-            let m = pairs.len();
-            for (r, p) in r.iter_mut().zip(pairs) {
-                *r = p.r();
-            }
-            c.lap_radial_batch(&r[..m], &mut l[..m]);
-            c.grad_radial_batch(&r[..m], &mut g[..m]);
+        let pre = |r: &[f64], k: &mut [(f64, f64)]| {
+            let (mut l, mut g) = ([0.0; BATCH], [0.0; BATCH]);
+            let m = r.len();
+            c.lap_radial_batch(r, &mut l[..m]);
+            c.grad_radial_batch(r, &mut g[..m]);
             for ((k, &l), &g) in k.iter_mut().zip(&l[..m]).zip(&g[..m]) {
                 *k = (l, g);
             }
@@ -851,7 +842,7 @@ impl<'a> PairView<'a> {
         spills: [&mut [T]; 2],
         f: impl Fn(&Pair, &mut T, &mut T) + Sync,
     ) {
-        self.split_loop(out, spills, |_, _: &mut [()]| {}, |p, _, _, a, b| f(p, a, b));
+        self.split_loop(out, spills, |_: &[f64], _: &mut [()]| {}, |p, _, _, a, b| f(p, a, b));
     }
 
     /// As `for_each_pair_split`, for a loop that reads only the particles
@@ -867,7 +858,7 @@ impl<'a> PairView<'a> {
             false,
             out,
             spills,
-            |_, _: &mut [()]| {},
+            |_: &[f64], _: &mut [()]| {},
             |p, _, _, a, b| f(p.i, p.j, a, b),
         );
     }
@@ -879,7 +870,7 @@ impl<'a> PairView<'a> {
         &self,
         out: &mut [T],
         spills: [&mut [T]; 2],
-        pre: impl Fn(&[Pair], &mut [V]) + Sync,
+        pre: impl Fn(&[f64], &mut [V]) + Sync,
         f: impl Fn(&Pair, V, bool, &mut T, &mut T) + Sync,
     ) {
         self.split_loop_as(true, out, spills, pre, f);
@@ -892,7 +883,7 @@ impl<'a> PairView<'a> {
         with_dx: bool,
         out: &mut [T],
         spills: [&mut [T]; 2],
-        pre: impl Fn(&[Pair], &mut [V]) + Sync,
+        pre: impl Fn(&[f64], &mut [V]) + Sync,
         f: impl Fn(&Pair, V, bool, &mut T, &mut T) + Sync,
     ) {
         self.split_loop_of(&AllKeys, with_dx, out, spills, pre, f);
@@ -906,7 +897,7 @@ impl<'a> PairView<'a> {
         with_dx: bool,
         out: &mut [T],
         spills: [&mut [T]; 2],
-        pre: impl Fn(&[Pair], &mut [V]) + Sync,
+        pre: impl Fn(&[f64], &mut [V]) + Sync,
         f: impl Fn(&Pair, V, bool, &mut T, &mut T) + Sync,
     ) {
         let len = out.len();
@@ -946,11 +937,22 @@ impl<'a> PairView<'a> {
             let mut values = [V::default(); BATCH];
             let mut buf = [NO_PAIR; BATCH];
             let store = &self.list.store;
+            // Each batch's distances, for a `pre` that reads them.
+            let wants_r = with_dx && std::mem::size_of::<V>() > 0;
+            let mut r = [0.0; BATCH];
+            let distances = |batch: &[Pair], r: &mut [f64; BATCH]| {
+                if wants_r {
+                    for (r, p) in r.iter_mut().zip(batch) {
+                        *r = p.r();
+                    }
+                }
+            };
             if K::ALL {
                 for start in range.clone().step_by(BATCH) {
                     let batch = store.batch(start..(start + BATCH).min(range.end), &mut buf, with_dx);
                     let values = &mut values[..batch.len()];
-                    pre(batch, values);
+                    distances(batch, &mut r);
+                    pre(&r[..batch.len()], values);
                     for ((p, &v), x) in batch.iter().zip(values.iter()).zip(start..) {
                         visit(p, v, x);
                     }
@@ -961,7 +963,8 @@ impl<'a> PairView<'a> {
                     let (m, end) = store.kept(from..range.end, keys, &mut xs);
                     let batch = store.gather(&xs[..m], &mut buf, with_dx);
                     let values = &mut values[..m];
-                    pre(batch, values);
+                    distances(batch, &mut r);
+                    pre(&r[..m], values);
                     for ((p, &v), &x) in batch.iter().zip(values.iter()).zip(&xs[..m]) {
                         visit(p, v, x);
                     }
@@ -1057,9 +1060,9 @@ fn demote_in<T: Copy + Send + Sync>(
         .collect()
 }
 
-/// The `pre` of a weighted loop: `c`'s `which` at a batch of pairs.
-fn batch_of<C: PairCoefficients + ?Sized>(c: &C, which: Radial) -> impl Fn(&[Pair], &mut [f64]) + Sync + '_ {
-    move |pairs, k| which.of_pairs(c, pairs, k)
+/// The `pre` of a weighted loop: `c`'s `which` at a batch of distances.
+fn batch_of<C: PairCoefficients + ?Sized>(c: &C, which: Radial) -> impl Fn(&[f64], &mut [f64]) + Sync + '_ {
+    move |r, k| which.of_distances(c, r, k)
 }
 
 /// `f` of a weighted loop, called only where the coefficient is not zero.

@@ -222,14 +222,14 @@ impl DensitySum {
                 radius: *re,
                 self_w: *self_w,
                 scale: *n0,
-                shape: Box::new(move |pairs, out| {
+                shape: Box::new(move |r, out| {
                     let mut q = [1.0; BATCH];
-                    for (q, p) in q.iter_mut().zip(pairs) {
-                        if p.r() < *re {
-                            *q = p.r() / re;
+                    for (q, &r) in q.iter_mut().zip(r) {
+                        if r < *re {
+                            *q = r / re;
                         }
                     }
-                    weight.w_batch(&q[..pairs.len()], out);
+                    weight.w_batch(&q[..r.len()], out);
                 }),
             },
             DensitySum::Kernel {
@@ -243,14 +243,14 @@ impl DensitySum {
                     radius: *h,
                     self_w: *self_w,
                     scale: *sum0,
-                    shape: Box::new(move |pairs, out| {
+                    shape: Box::new(move |r, out| {
                         let mut q = [0.0; BATCH];
-                        for (q, p) in q.iter_mut().zip(pairs) {
-                            if p.r() < *h {
-                                *q = p.r() / h;
+                        for (q, &r) in q.iter_mut().zip(r) {
+                            if r < *h {
+                                *q = r / h;
                             }
                         }
-                        kernel.value_batch(&q[..pairs.len()], out);
+                        kernel.value_batch(&q[..r.len()], out);
                         for o in out.iter_mut() {
                             *o /= hd;
                         }
@@ -287,8 +287,8 @@ pub struct DensityTerm<'a> {
     pub shape: BatchShape<'a>,
 }
 
-/// A function of a batch of pairs, a number for each.
-pub type BatchShape<'a> = Box<dyn Fn(&[Pair], &mut [f64]) + Sync + 'a>;
+/// A function of a batch of pairs' distances, a number for each.
+pub type BatchShape<'a> = Box<dyn Fn(&[f64], &mut [f64]) + Sync + 'a>;
 
 impl DensityTerm<'_> {
     /// One pair's terms, `w` its shape.
