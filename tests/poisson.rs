@@ -119,6 +119,8 @@ fn user_options_override_defaults() {
         "-pc_hypre_boomeramg_coarsen_type",
         "Falgout",
         "-ksp_view",
+        // Read in PetscFinalize, after mpsph's report: not unused either.
+        "-options_left",
     ]));
     assert!(ok, "{err}");
     assert!(out.contains("solver gmres + hypre"), "{out}");

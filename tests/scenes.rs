@@ -179,6 +179,11 @@ fn a_misspelt_scene_solver_option_is_reported() {
         err.contains("-sub_pc_typo icc") && err.contains("never used"),
         "no warning: {err}"
     );
+    // The scene's other option, which the solver did read, is not reported.
+    assert!(
+        !err.contains("-pc_type bjacobi"),
+        "a scene option the solver read was reported unused: {err}"
+    );
 }
 
 #[test]

@@ -221,6 +221,9 @@ impl Session {
             } else {
                 format!("-{name}")
             };
+            if READ_AT_FINALIZE.iter().any(|o| o.eq_ignore_ascii_case(&full)) {
+                continue;
+            }
             out.push(match value {
                 Some(v) if !v.is_empty() => format!("{full} {v}"),
                 _ => full,
@@ -276,6 +279,10 @@ impl Drop for Session {
     }
 }
 
+/// Options PETSc reads only in `PetscFinalize`, after the report of the
+/// unused ones: given, they are not unused.
+const READ_AT_FINALIZE: [&str; 2] = ["-options_left", "-options_view"];
+
 pub(crate) fn cstring(call: &'static str, s: &str) -> Result<CString> {
     CString::new(s).map_err(|_| Error::invalid(call, format!("{s:?} contains a NUL byte")))
 }
@@ -294,10 +301,15 @@ impl Drop for SceneOptions<'_> {
     fn drop(&mut self) {
         for (name, shown) in &self.set {
             let mut used = ffi::PetscBool::PETSC_FALSE;
-            // SAFETY: NULL selects the global database; name is NUL-terminated.
+            // The database keeps a name without its `-`, and PetscOptionsUsed
+            // (3.18) compares the name it is given as it is: given `-pc_type`
+            // it finds no entry and says unused. PetscOptionsClearValue wants the `-`.
+            let with_dash = name.as_bytes_with_nul();
+            let bare = CStr::from_bytes_with_nul(with_dash.strip_prefix(b"-").unwrap_or(with_dash)).unwrap_or(name);
+            // SAFETY: NULL selects the global database; names are NUL-terminated.
             // A failure here leaves the option in the database (nothing to report it to).
             unsafe {
-                if ffi::PetscOptionsUsed(std::ptr::null_mut(), name.as_ptr(), &mut used) == 0
+                if ffi::PetscOptionsUsed(std::ptr::null_mut(), bare.as_ptr(), &mut used) == 0
                     && used != ffi::PetscBool::PETSC_TRUE
                 {
                     self.session.unused_scene_options.borrow_mut().push(shown.clone());
