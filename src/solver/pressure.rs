@@ -24,7 +24,7 @@ use crate::workspace::Workspace;
 use anyhow::{Context, Result};
 use rayon::prelude::*;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI32, AtomicU64, Ordering};
 
 /// In a row's recorded order: a slot that holds no entry.
 const NO_ENTRY: u8 = u8::MAX;
@@ -378,52 +378,29 @@ impl<'s> PressureSolver<'s> {
         self.entry_cols.par_extend(rayon::iter::repeat_n(-1, slots));
         self.entry_vals.par_extend(rayon::iter::repeat_n(0.0, slots));
         {
-            let cols = as_atomic_i32(&mut self.entry_cols);
-            let vals = as_atomic_f64(&mut self.entry_vals);
-            let put = |at: &mut i32, c: i32, v: f64| {
-                cols[*at as usize].store(c, Ordering::Relaxed);
-                vals[*at as usize].store(v.to_bits(), Ordering::Relaxed);
-                *at += 1;
+            let fill = PairFill {
+                row_of,
+                owned: owned.clone(),
+                s: Factors::of(ops),
+                known,
+                cols: as_atomic_i32(&mut self.entry_cols),
+                vals: as_atomic_f64(&mut self.entry_vals),
             };
-            let s = Factors::of(ops);
-            let fill = |p: &Pair, l: f64, si: &mut RowSums, sj: &mut RowSums| {
-                let (i, j) = (p.i as usize, p.j as usize);
-                let (ri, rj) = (row_of[i], row_of[j]);
-                if ri < 0 && rj < 0 {
-                    return;
-                }
-                let (lij, lji) = (l * s.get(j), l * s.get(i));
-                if ri >= 0 && own(ri) {
-                    si.diag += lij;
-                    if rj >= 0 {
-                        put(&mut si.slot, rj, -lij);
-                    } else {
-                        si.known += lij * known[j];
-                        si.touches = true;
-                    }
-                }
-                if rj >= 0 && own(rj) {
-                    sj.diag += lji;
-                    if ri >= 0 {
-                        put(&mut sj.slot, ri, -lji);
-                    } else {
-                        sj.known += lji * known[i];
-                        sj.touches = true;
-                    }
-                }
-            };
+            let (fill, s) = (&fill, &fill.s);
             match &source {
                 PpeSource::Given(_) => {
-                    pairs.for_each_weighted_pair_split((ops, Radial::Lap), mine, [next, wrap], fill);
+                    pairs.for_each_weighted_pair_split((ops, Radial::Lap), mine, [next, wrap], |p, l, si, sj| {
+                        fill.pair(p, l, si, sj)
+                    });
                 }
                 PpeSource::Divergence { u, .. } => {
                     // Each sum skips the pairs whose own coefficient is zero, as its own loop does.
                     pairs.for_each_lap_grad_pair_split(ops, mine, [next, wrap], |p, (l, g), si, sj| {
                         if g != 0.0 {
-                            add_divergence_terms(p, g, u, &s, &mut si.div, &mut sj.div);
+                            add_divergence_terms(p, g, u, s, &mut si.div, &mut sj.div);
                         }
                         if l != 0.0 {
-                            fill(p, l, si, sj);
+                            fill.pair(p, l, si, sj);
                         }
                     });
                 }
@@ -437,7 +414,7 @@ impl<'s> PressureSolver<'s> {
                 let (ra, lia) = (row_of[a], l * ops.factor(a));
                 s.diag += lia;
                 if ra >= 0 {
-                    put(&mut s.slot, ra, -lia);
+                    fill.put(&mut s.slot, ra, -lia);
                 } else {
                     s.known += lia * known[a];
                     s.touches = true;
@@ -1128,6 +1105,60 @@ fn pin_unreached(
         count += 1;
     }
     count
+}
+
+/// The fill pass's terms of one pair in the PPE rows of its two particles,
+/// into the rows' slots and sums. A method the pair loops inline (as a
+/// closure given to two loops it was a call a pair, with its registers saved
+/// and restored each time).
+struct PairFill<'a, C: ?Sized> {
+    row_of: &'a [i32],
+    /// The rows this rank owns.
+    owned: std::ops::Range<i32>,
+    s: Factors<'a, C>,
+    known: &'a [f64],
+    cols: &'a [AtomicI32],
+    vals: &'a [AtomicU64],
+}
+
+impl<C: PairCoefficients + ?Sized> PairFill<'_, C> {
+    /// `(c, v)` into the slot `at`, and `at` on to the next.
+    #[inline(always)]
+    fn put(&self, at: &mut i32, c: i32, v: f64) {
+        self.cols[*at as usize].store(c, Ordering::Relaxed);
+        self.vals[*at as usize].store(v.to_bits(), Ordering::Relaxed);
+        *at += 1;
+    }
+
+    /// Pair `p`, `l` its Laplacian coefficient: each owned unknown's row
+    /// gets the other's entry, or the other's known value on its right.
+    #[inline(always)]
+    fn pair(&self, p: &Pair, l: f64, si: &mut RowSums, sj: &mut RowSums) {
+        let (i, j) = (p.i as usize, p.j as usize);
+        let (ri, rj) = (self.row_of[i], self.row_of[j]);
+        if ri < 0 && rj < 0 {
+            return;
+        }
+        let (lij, lji) = (l * self.s.get(j), l * self.s.get(i));
+        if ri >= 0 && self.owned.contains(&ri) {
+            si.diag += lij;
+            if rj >= 0 {
+                self.put(&mut si.slot, rj, -lij);
+            } else {
+                si.known += lij * self.known[j];
+                si.touches = true;
+            }
+        }
+        if rj >= 0 && self.owned.contains(&rj) {
+            sj.diag += lji;
+            if ri >= 0 {
+                self.put(&mut sj.slot, ri, -lji);
+            } else {
+                sj.known += lji * self.known[i];
+                sj.touches = true;
+            }
+        }
+    }
 }
 
 /// Merges the slots of a row (columns `cols`, −1 for an unused slot, values
