@@ -411,14 +411,7 @@ impl<'s> PressureSolver<'s> {
                     return;
                 }
                 let a = e.a as usize;
-                let (ra, lia) = (row_of[a], l * ops.factor(a));
-                s.diag += lia;
-                if ra >= 0 {
-                    fill.put(&mut s.slot, ra, -lia);
-                } else {
-                    s.known += lia * known[a];
-                    s.touches = true;
-                }
+                fill.term(s, (row_of[a], a), l * ops.factor(a));
             });
         }
         // Each row's parts combined (own, the strip before, strip 0, in that
@@ -1141,22 +1134,24 @@ impl<C: PairCoefficients + ?Sized> PairFill<'_, C> {
         }
         let (lij, lji) = (l * self.s.get(j), l * self.s.get(i));
         if ri >= 0 && self.owned.contains(&ri) {
-            si.diag += lij;
-            if rj >= 0 {
-                self.put(&mut si.slot, rj, -lij);
-            } else {
-                si.known += lij * self.known[j];
-                si.touches = true;
-            }
+            self.term(si, (rj, j), lij);
         }
         if rj >= 0 && self.owned.contains(&rj) {
-            sj.diag += lji;
-            if ri >= 0 {
-                self.put(&mut sj.slot, ri, -lji);
-            } else {
-                sj.known += lji * self.known[i];
-                sj.touches = true;
-            }
+            self.term(sj, (ri, i), lji);
+        }
+    }
+
+    /// A row's term `l` of particle `other` (its row `r`, or −1 where its
+    /// value is known): on the diagonal, and as the entry of column `r` or
+    /// on the right-hand side.
+    #[inline(always)]
+    fn term(&self, s: &mut RowSums, (r, other): (i32, usize), l: f64) {
+        s.diag += l;
+        if r >= 0 {
+            self.put(&mut s.slot, r, -l);
+        } else {
+            s.known += l * self.known[other];
+            s.touches = true;
         }
     }
 }
