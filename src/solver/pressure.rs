@@ -513,7 +513,7 @@ impl<'s> PressureSolver<'s> {
                 .enumerate()
                 .with_min_len(MIN_PARTICLES_PER_TASK)
                 .map_init(
-                    || (Vec::<u64>::new(), Vec::<(i32, f64)>::new()),
+                    || (Vec::<u64>::new(), Merged::default()),
                     |(keys, merged), (k, len)| {
                         let (a, e) = (row_ptr[k] as usize, row_ptr[k + 1] as usize);
                         // SAFETY: the rows' stretches `row_ptr[k]..row_ptr[k + 1]`
@@ -537,20 +537,25 @@ impl<'s> PressureSolver<'s> {
                             for key in keys.iter() {
                                 let x = (key & 0xffff_ffff) as usize;
                                 let (c, v) = ((key >> 32) as i32, vals[x]);
-                                match merged.last_mut() {
-                                    Some((last, sum)) if *last == c => *sum += v,
-                                    _ => merged.push((c, v)),
+                                match merged.cols.last() {
+                                    Some(&last) if last == c => {
+                                        *merged.vals.last_mut().expect("one value a column") += v
+                                    }
+                                    _ => {
+                                        merged.cols.push(c);
+                                        merged.vals.push(v);
+                                    }
                                 }
                                 // A row of 255 slots or more is not recorded (sorted next time).
                                 if reuse && e - a < NO_ENTRY as usize {
-                                    order[x] = (merged.len() - 1) as u8;
+                                    order[x] = (merged.cols.len() - 1) as u8;
                                 }
                             }
                         }
-                        for ((c, v), &(mc, mv)) in cols.iter_mut().zip(vals.iter_mut()).zip(merged.iter()) {
-                            (*c, *v) = (mc, mv);
-                        }
-                        *len = merged.len() as i32;
+                        let m = merged.cols.len();
+                        cols[..m].copy_from_slice(&merged.cols);
+                        vals[..m].copy_from_slice(&merged.vals);
+                        *len = m as i32;
                         usize::from(by_record)
                     },
                 )
@@ -1156,14 +1161,33 @@ impl<C: PairCoefficients + ?Sized> PairFill<'_, C> {
     }
 }
 
+/// A row's entries after merging: its columns, strictly increasing, and
+/// their values (two arrays, copied into the row's slots in two runs).
+#[derive(Default)]
+struct Merged {
+    cols: Vec<i32>,
+    vals: Vec<f64>,
+}
+
+impl Merged {
+    fn clear(&mut self) {
+        self.cols.clear();
+        self.vals.clear();
+    }
+}
+
 /// Merges the slots of a row (columns `cols`, −1 for an unused slot, values
 /// `vals`) into `merged` by a recorded `order`, if
 /// that order fits them: every used slot has a place, the slots of a place
 /// share its column, every place is filled and the places' columns strictly
 /// increase. Then `merged` is what sorting the slots by column and summing
 /// repeats in slot order gives, to the bit (`0 + v = v`: no entry is −0).
-fn merge_in_order(order: &[u8], cols: &[i32], vals: &[f64], merged: &mut Vec<(i32, f64)>) -> bool {
+fn merge_in_order(order: &[u8], cols: &[i32], vals: &[f64], merged: &mut Merged) -> bool {
+    // Room for a place a slot (a row has no more places than slots), unfilled.
     merged.clear();
+    merged.cols.resize(cols.len(), -1);
+    merged.vals.resize(cols.len(), 0.0);
+    let mut places = 0;
     for ((&c, &v), &o) in cols.iter().zip(vals).zip(order) {
         match (c >= 0, o == NO_ENTRY) {
             (false, true) => continue,
@@ -1171,17 +1195,19 @@ fn merge_in_order(order: &[u8], cols: &[i32], vals: &[f64], merged: &mut Vec<(i3
             _ => return false,
         }
         let o = o as usize;
-        if o >= merged.len() {
-            merged.resize(o + 1, (-1, 0.0));
-        }
-        let place = &mut merged[o];
-        if place.0 >= 0 && place.0 != c {
+        let Some(place) = merged.cols.get_mut(o) else {
+            return false;
+        };
+        if *place >= 0 && *place != c {
             return false;
         }
-        place.0 = c;
-        place.1 += v;
+        *place = c;
+        merged.vals[o] += v;
+        places = places.max(o + 1);
     }
-    merged.first().is_some_and(|m| m.0 >= 0) && merged.windows(2).all(|w| w[1].0 > w[0].0)
+    merged.cols.truncate(places);
+    merged.vals.truncate(places);
+    merged.cols.first().is_some_and(|&c| c >= 0) && merged.cols.windows(2).all(|w| w[1] > w[0])
 }
 
 /// An array lent to the rows' tasks, each its own stretch of it (the
@@ -1247,7 +1273,7 @@ fn shell_word(w: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::{
-        merge_in_order, pin_floating_groups, reached_rows, search_on, shell_word, PcHistory, ReusePolicy, Rows,
+        merge_in_order, pin_floating_groups, reached_rows, search_on, shell_word, Merged, PcHistory, ReusePolicy, Rows,
         NO_ENTRY,
     };
 
@@ -1305,10 +1331,11 @@ mod tests {
         let cols = [5, 7, -1, 2, 7];
         let vals = [4.0, -1.0, 9.0, -0.5, -0.25];
         let order = [1, 2, NO_ENTRY, 0, 2];
-        let mut merged = Vec::new();
-        let merge = |c: &[i32], o: &[u8], m: &mut Vec<(i32, f64)>| merge_in_order(o, c, &vals, m);
+        let mut merged = Merged::default();
+        let merge = |c: &[i32], o: &[u8], m: &mut Merged| merge_in_order(o, c, &vals, m);
         assert!(merge(&cols, &order, &mut merged));
-        assert_eq!(merged, sorted(&cols, &vals));
+        let pairs: Vec<(i32, f64)> = merged.cols.iter().copied().zip(merged.vals.iter().copied()).collect();
+        assert_eq!(pairs, sorted(&cols, &vals));
         // Neighbours that swapped places, a slot used that was not, an unused
         // slot that was used, a repeat that is no longer one: sorted afresh.
         for other in [[5, 2, -1, 7, 7], [5, 7, 3, 2, 7], [5, -1, -1, 2, 7], [5, 7, -1, 2, 8]] {
