@@ -64,9 +64,19 @@ impl AtomicFile {
         self.out.as_mut().expect("AtomicFile used after commit")
     }
 
-    /// Flushes and syncs the temporary file, then renames it over the final path.
+    /// Flushes and syncs the temporary file, then renames it over the final
+    /// path. If any of that fails the temporary is removed and the final
+    /// path left as it was.
     pub fn commit(mut self) -> Result<()> {
         let out = self.out.take().expect("AtomicFile committed twice");
+        let done = self.finish(out);
+        if done.is_err() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+        done
+    }
+
+    fn finish(&self, out: BufWriter<File>) -> Result<()> {
         let f = out
             .into_inner()
             .map_err(|e| e.into_error())
@@ -178,6 +188,19 @@ mod tests {
         }
         assert_eq!(std::fs::read(&p).unwrap(), b"old");
         assert_eq!(names(&d), vec!["a.txt"]);
+    }
+
+    #[test]
+    fn a_commit_that_cannot_rename_leaves_no_temporary() {
+        let d = Scratch::new("atomic-rename-fails");
+        // A folder where the file should go: the rename fails.
+        std::fs::create_dir(d.join("a.txt")).unwrap();
+        let mut f = AtomicFile::create(&d.join("a.txt")).unwrap();
+        f.write_all(b"new").unwrap();
+        let e = f.commit().unwrap_err();
+        assert!(format!("{e:#}").contains("cannot rename"), "{e:#}");
+        assert_eq!(names(&d), vec!["a.txt"]);
+        assert!(d.join("a.txt").is_dir());
     }
 
     #[test]
