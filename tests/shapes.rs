@@ -236,6 +236,32 @@ fn bad_geometry_is_refused_with_file_key_and_reason_and_nothing_is_written() {
         "case.velocity.gradient",
         "2 rows of 2",
     );
+    // The domain holds the fluid, the container's walls and the solids
+    // (the run would stop at step 1, a particle outside the domain).
+    let velocity = "velocity = { kind = \"affine\"";
+    refused(
+        "fluid_outside_the_domain",
+        velocity,
+        &format!("domain = {{ lo = [0.0, 0.0], hi = [0.6, 1.0] }}\n{velocity}"),
+        "case.fluid[0]",
+        "outside the domain",
+    );
+    refused(
+        "fluid_beyond_a_periodic_domain",
+        velocity,
+        &format!("domain = {{ lo = [0.0, 0.0], hi = [0.75, 1.0], periodic = [\"x\", \"y\"] }}\n{velocity}"),
+        "case.fluid[0]",
+        "outside the domain",
+    );
+    refused(
+        "walls_outside_the_domain",
+        velocity,
+        &format!(
+            "container = {{ lo = [0.0, 0.0], hi = [1.0, 1.0] }}\ndomain = {{ lo = [0.0, 0.0], hi = [1.0, 1.0] }}\n{velocity}"
+        ),
+        "case.container",
+        "does not fit in the domain",
+    );
 }
 
 /// A 2D tank at rest with a gauge and a probe, a reference beside the

@@ -52,10 +52,15 @@ impl Signal {
     }
 }
 
+/// The most a reference series may hold.
+const REFERENCE_BYTES: u64 = 64 << 20;
+
 /// Reads column `column` of a reference CSV against its first column (time):
 /// `#` lines are comments, the first other line the header.
 pub fn load_reference(path: &Path, column: &str) -> Result<Signal, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let bytes = crate::scene::read_bounded(path, REFERENCE_BYTES, "a reference series (CSV)")
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    let text = String::from_utf8(bytes).map_err(|e| format!("{}: not UTF-8 text ({e})", path.display()))?;
     let mut lines = text.lines().filter(|l| !l.starts_with('#') && !l.trim().is_empty());
     let header: Vec<&str> = lines
         .next()

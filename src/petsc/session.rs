@@ -42,6 +42,7 @@ impl Session {
                 "PETSc was already initialised in this process (one session per process)",
             ));
         }
+        check_options(options)?;
         let mut argv: Vec<CString> = Vec::with_capacity(options.len() + 1);
         argv.push(CString::new("mpsph").expect("static"));
         for o in options {
@@ -57,7 +58,14 @@ impl Session {
         // SAFETY: argc/argv describe NUL-terminated strings kept alive in the
         // returned Session (PETSc keeps the pointers); HELP is static.
         let rc = unsafe { ffi::PetscInitialize(&mut argc, &mut argv_p, std::ptr::null(), HELP.as_ptr()) };
-        check("PetscInitialize", rc)?;
+        check("PetscInitialize", rc).map_err(|e| {
+            Error::invalid(
+                "PetscInitialize",
+                format!(
+                    "{e} (PETSc did not start: look at the options after `--`, PETSC_OPTIONS and any -options_file)"
+                ),
+            )
+        })?;
         // SAFETY: PETSc is initialised; the handler has the required signature
         // and needs no context.
         check("PetscPushErrorHandler", unsafe {
@@ -318,4 +326,31 @@ impl Drop for SceneOptions<'_> {
             }
         }
     }
+}
+
+/// What PETSc would pass over or fail on before it can say why: options
+/// after `--` begin with an option name (a first word without `-` would be
+/// ignored without a word), and an `-options_file` must be readable.
+fn check_options(options: &[String]) -> Result<()> {
+    if let Some(first) = options.first().filter(|o| !o.starts_with('-')) {
+        return Err(Error::invalid(
+            "Session::init",
+            format!("PETSc options after `--` start with an option name such as -ksp_type: `{first}` is not one"),
+        ));
+    }
+    for w in options.windows(2).filter(|w| w[0] == "-options_file") {
+        if let Err(e) = std::fs::File::open(&w[1]) {
+            return Err(Error::invalid(
+                "Session::init",
+                format!("PETSc option -options_file {}: cannot read it: {e}", w[1]),
+            ));
+        }
+    }
+    if options.last().is_some_and(|o| o == "-options_file") {
+        return Err(Error::invalid(
+            "Session::init",
+            "PETSc option -options_file needs a file name after it",
+        ));
+    }
+    Ok(())
 }

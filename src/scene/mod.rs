@@ -56,15 +56,60 @@ impl fmt::Display for SceneError {
 
 impl std::error::Error for SceneError {}
 
+/// A number as an error message shows it: plainly where that is short,
+/// in exponent form otherwise (`1e300`, not its 301 digits).
+pub struct Shown(pub f64);
+
+impl fmt::Display for Shown {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let a = self.0.abs();
+        if !self.0.is_finite() || a == 0.0 || (1e-4..1e7).contains(&a) {
+            write!(f, "{}", self.0)
+        } else {
+            write!(f, "{:e}", self.0)
+        }
+    }
+}
+
+/// The most a scene file may hold: a scene is geometry and settings, a few kB.
+pub const SCENE_BYTES: u64 = 4 << 20;
+
+/// The bytes of the input file `path`, refused once they pass `limit`
+/// (`what` says what the file should be): a path such as `/dev/zero` or a
+/// wrong file is an error, not a read that fills the memory. The message
+/// names neither the file nor the field; the caller's error does.
+pub fn read_bounded(path: &Path, limit: u64, what: &str) -> Result<Vec<u8>, String> {
+    use std::io::Read;
+    let f = std::fs::File::open(path).map_err(|e| format!("cannot read: {e}"))?;
+    if f.metadata().is_ok_and(|m| m.is_dir()) {
+        return Err("cannot read: it is a folder".into());
+    }
+    let mut bytes = Vec::new();
+    f.take(limit + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| format!("cannot read: {e}"))?;
+    if bytes.len() as u64 > limit {
+        return Err(format!("more than {} MiB: too large for {what}", limit >> 20));
+    }
+    Ok(bytes)
+}
+
 impl Scene {
     /// Reads and checks a scene file.
     pub fn load(path: &Path) -> Result<Scene, SceneError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| SceneError {
+        let error = |message: String| SceneError {
             file: file.clone(),
             key: String::new(),
-            message: format!("cannot read: {e}"),
-        })?;
+            message,
+        };
+        let bytes = read_bounded(
+            path,
+            SCENE_BYTES,
+            "a scene file (TOML; meshes go in files of their own)",
+        )
+        .map_err(error)?;
+        let text = String::from_utf8(bytes).map_err(|e| error(format!("cannot read: not UTF-8 text ({e})")))?;
         Scene::parse_in(&file, &text, path.parent())
     }
 
@@ -163,18 +208,21 @@ impl Scene {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(err(key, format!("= {v}: must be a positive number")))
+                Err(err(key, format!("= {}: must be a positive number", Shown(v))))
             }
         };
-        let within = |key: &str, v: f64, lo: f64, hi: f64, open_lo: bool| {
-            let ok = v.is_finite() && (if open_lo { v > lo } else { v >= lo }) && v <= hi;
-            if ok {
+        // `v` in the interval from `lo` to `hi`, each end open or closed.
+        let between = |key: &str, v: f64, (lo, open_lo): (f64, bool), (hi, open_hi): (f64, bool)| {
+            let above = if open_lo { v > lo } else { v >= lo };
+            let below = if open_hi { v < hi } else { v <= hi };
+            if v.is_finite() && above && below {
                 Ok(())
             } else {
-                let l = if open_lo { "(" } else { "[" };
-                Err(err(key, format!("= {v}: must lie in {l}{lo}, {hi}]")))
+                let (l, h) = (if open_lo { "(" } else { "[" }, if open_hi { ")" } else { "]" });
+                Err(err(key, format!("= {}: must lie in {l}{lo}, {hi}{h}", Shown(v))))
             }
         };
+        let within = |key: &str, v: f64, lo: f64, hi: f64, open_lo: bool| between(key, v, (lo, open_lo), (hi, false));
         positive("spacing", self.spacing)?;
         positive("fluid.density", self.fluid.density)?;
         within("fluid.viscosity", self.fluid.viscosity, 0.0, 1e3, false)?;
@@ -210,7 +258,10 @@ impl Scene {
                     if !(v.is_finite() && v > 1.0 && v <= 8.0) {
                         return Err(err(
                             k,
-                            format!("= {v}: r_e is in units of l0 and must lie in (1, 8] (r_e ≤ l0 has no neighbours)"),
+                            format!(
+                                "= {}: r_e is in units of l0 and must lie in (1, 8] (r_e ≤ l0 has no neighbours)",
+                                Shown(v)
+                            ),
                         ));
                     }
                 }
@@ -255,10 +306,7 @@ impl Scene {
             .map_err(|e| err("pressure.petsc_options", format!("= {:?}: {e}", p.petsc_options)))?;
         match (&self.free_surface, self.has_free_surface()) {
             (Some(fs), true) => {
-                within("free_surface.beta", fs.beta, 0.0, 1.0, true)?;
-                if fs.beta >= 1.0 {
-                    return Err(err("free_surface.beta", format!("= {}: must lie in (0, 1)", fs.beta)));
-                }
+                between("free_surface.beta", fs.beta, (0.0, true), (1.0, true))?;
                 within("free_surface.neighbour_ratio", fs.neighbour_ratio, 0.0, 1.0, false)?;
                 within("free_surface.asymmetry", fs.asymmetry, 0.0, 1.0, false)?;
                 if !(fs.radius.is_finite() && fs.radius > 1.0 && fs.radius <= 8.0) {
@@ -297,21 +345,15 @@ impl Scene {
             within("collision.restitution", c.restitution, 0.0, 1.0, false)?;
         }
         if let Some(j) = &self.jitter {
-            within("jitter.amplitude", j.amplitude, 0.0, 0.5, false)?;
-            if j.amplitude >= 0.5 {
-                return Err(err(
-                    "jitter.amplitude",
-                    format!("= {}: must lie in [0, 0.5)", j.amplitude),
-                ));
-            }
+            between("jitter.amplitude", j.amplitude, (0.0, false), (0.5, true))?;
         }
-        within(
-            "output.frame_interval",
-            self.output.frame_interval,
-            0.0,
-            f64::MAX,
-            false,
-        )?;
+        let every = self.output.frame_interval;
+        if !(every.is_finite() && every >= 0.0) {
+            return Err(err(
+                "output.frame_interval",
+                format!("= {}: must be a finite time in seconds, 0 or more", Shown(every)),
+            ));
+        }
         self.validate_case(file)
     }
 
@@ -328,7 +370,11 @@ impl Scene {
             } else {
                 Err(err(
                     key,
-                    format!("= {v}: must be at least {cells} particle spacings ({} m)", cells * l0),
+                    format!(
+                        "= {}: must be at least {cells} particle spacings ({} m)",
+                        Shown(v),
+                        Shown(cells * l0)
+                    ),
                 ))
             }
         };
@@ -449,6 +495,16 @@ impl Scene {
             let geo = geometry(self);
             if geo.sites_bound() <= 2e8 {
                 geo.check().map_err(|(key, message)| err(&key, message))?;
+                if let Some(b) = match &self.case {
+                    Case::Shapes(c) => c.domain.as_ref(),
+                    _ => None,
+                } {
+                    let d = geo.d;
+                    let periodic_top = b.periodic.iter().any(|a| a.index() == d - 1);
+                    let open_top = self.fluid.gravity.vector(d).norm() > 0.0 && !periodic_top;
+                    geo.check_inside(&shapes::point(&b.lo), &shapes::point(&b.hi), open_top)
+                        .map_err(|(key, message)| err(&key, message))?;
+                }
             }
         }
         Ok(())
@@ -477,7 +533,7 @@ impl Scene {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(err(key, format!("= {v}: must be a positive length")))
+                Err(err(key, format!("= {}: must be a positive length", Shown(v))))
             }
         };
         let ordered = |key: &str, lo: &[f64], hi: &[f64]| {
@@ -709,7 +765,10 @@ impl Scene {
                     ("value_scale", r.value_scale),
                 ] {
                     if let Some(v) = v.filter(|v| !(v.is_finite() && *v > 0.0)) {
-                        return Err(err(format!("{key}.reference.{k}"), format!("= {v}: must be positive")));
+                        return Err(err(
+                            format!("{key}.reference.{k}"),
+                            format!("= {}: must be positive", Shown(v)),
+                        ));
                     }
                 }
             }
@@ -769,7 +828,7 @@ fn positive_or(file: &str, key: &str, v: f64) -> Result<(), SceneError> {
         Err(SceneError {
             file: file.into(),
             key: key.into(),
-            message: format!("= {v}: must be a positive number"),
+            message: format!("= {}: must be a positive number", Shown(v)),
         })
     }
 }

@@ -190,8 +190,10 @@ impl TriMesh {
     /// Reads an STL file (`stl_io`, ASCII or binary) and checks that it is
     /// closed: every edge shared by exactly two triangles, once each way.
     pub fn read(path: &std::path::Path) -> Result<TriMesh, String> {
-        let mut f = std::fs::File::open(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-        let m = stl_io::read_stl(&mut f).map_err(|e| format!("{}: not an STL file: {e}", path.display()))?;
+        let bytes = super::read_bounded(path, MESH_BYTES, "a mesh (an STL file)")
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        let m = stl_io::read_stl(&mut std::io::Cursor::new(bytes))
+            .map_err(|e| format!("{}: not an STL file: {e}", path.display()))?;
         if m.faces.is_empty() {
             return Err(format!("{}: no triangles", path.display()));
         }
@@ -559,7 +561,91 @@ impl Geometry {
         }
         bad.map_or(Ok(()), Err)
     }
+
+    /// What lies outside the domain box `lo..hi` (`case.domain`), as (key,
+    /// reason): a fluid site, the container's walls or a solid's bounds.
+    /// `open_top`: the box has no top along the last axis (gravity, not periodic).
+    pub fn check_inside(&self, lo: &Vec3, hi: &Vec3, open_top: bool) -> Result<(), (String, String)> {
+        let d = self.d;
+        let top = if open_top { d - 1 } else { usize::MAX };
+        let box_text = |v: &Vec3| {
+            let c: Vec<String> = (0..d).map(|k| format!("{}", v[k])).collect();
+            format!("[{}]", c.join(", "))
+        };
+        let range = format!("lo = {}, hi = {}", box_text(lo), box_text(hi));
+        // A box from `a` to `b` sticks out along some axis (by more than
+        // round-off: a wall's outer face may be the domain's own).
+        let tol = 1e-9 * self.l0;
+        let out = |a: &Vec3, b: &Vec3| (0..d).any(|k| a[k] < lo[k] - tol || (k != top && b[k] > hi[k] + tol));
+        // A site at the upper bound is outside (along a periodic axis it is its own image).
+        let out_point = |x: &Vec3| (0..d).any(|k| x[k] < lo[k] || (k != top && x[k] >= hi[k]));
+        let mut bad: Option<(String, String)> = None;
+        if let Some((flo, fhi)) = region_bounds(&self.fluid, d) {
+            self.sites(&flo, &fhi, |x| {
+                if bad.is_some() || region_distance(&self.fluid, &x, d) > 0.0 || !out_point(&x) {
+                    return;
+                }
+                let shape = self
+                    .fluid
+                    .iter()
+                    .position(|s| !s.subtracts() && s.distance(&x, d) <= 0.0)
+                    .unwrap_or(0);
+                let at: Vec<String> = (0..d).map(|k| format!("{:.6}", x[k])).collect();
+                bad = Some((
+                    format!("case.fluid[{shape}]"),
+                    format!(
+                        "fluid at ({}) lies outside the domain (case.domain: {range}): \
+                         move the fluid or widen the domain",
+                        at.join(", ")
+                    ),
+                ));
+            });
+        }
+        if bad.is_some() {
+            return bad.map_or(Ok(()), Err);
+        }
+        if let Some((clo, chi, walled)) = &self.container {
+            // The walls' outer faces, `layers` spacings beyond each walled face.
+            let t = self.layers as f64 * self.l0;
+            let (mut wlo, mut whi) = (*clo, *chi);
+            for k in 0..d {
+                if walled[2 * k] {
+                    wlo[k] -= t;
+                }
+                if walled[2 * k + 1] {
+                    whi[k] += t;
+                }
+            }
+            if out(&wlo, &whi) {
+                return Err((
+                    "case.container".into(),
+                    format!(
+                        "the container with its walls ({} to {}) does not fit in the domain (case.domain: {range})",
+                        box_text(&wlo),
+                        box_text(&whi)
+                    ),
+                ));
+            }
+        }
+        for (i, solid) in self.solid.iter().enumerate() {
+            let (slo, shi) = solid.bounds(d);
+            if !solid.subtracts() && out(&slo, &shi) {
+                return Err((
+                    format!("case.solid[{i}]"),
+                    format!(
+                        "this {} reaches outside the domain (case.domain: {range})",
+                        solid.name()
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
 }
+
+/// The most a mesh file may hold (binary STL: 50 bytes a triangle, so
+/// about 10 million triangles).
+const MESH_BYTES: u64 = 512 << 20;
 
 #[cfg(test)]
 mod tests {

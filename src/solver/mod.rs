@@ -253,9 +253,10 @@ impl<'s> Projection<'s> {
         if let (Some(lim), Some(dt)) = (explicit_limit, scene.time.dt) {
             if dt > lim.dt && scene.time.viscous_limit == ViscousLimit::Refuse {
                 bail!(
-                    "`time.dt` = {dt} s exceeds the explicit viscous stability limit C l0²/ν = {:.4e} s \
+                    "`time.dt` = {} s exceeds the explicit viscous stability limit C l0²/ν = {:.4e} s \
                      (C = {:.4} from λ_max of the Laplacian on the lattice, l0 = {l0} m, ν = {nu} m²/s): \
                      give time.dt ≤ {:.4e}, `time.viscous_limit = \"substep\"`, or `fluid.implicit_viscosity = true`",
+                    crate::scene::Shown(dt),
                     lim.dt,
                     lim.c,
                     lim.dt
