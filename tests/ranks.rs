@@ -294,7 +294,8 @@ fn frames_written_by_every_rank_are_the_one_rank_frames() {
 
 /// A piece that cannot be written (a folder in its place on rank 1) stops
 /// both ranks after that frame with one diagnosis naming the rank, the
-/// frame and the reason; the index lists only the frames written whole.
+/// frame and the reason; the index lists only the frames written whole,
+/// the last good state the last of them.
 #[test]
 fn a_piece_that_cannot_be_written_stops_every_rank_with_the_reason() {
     let dir = scratch("ranks_pieces_blocked");
@@ -321,9 +322,12 @@ fn a_piece_that_cannot_be_written_stops_every_rank_with_the_reason() {
         "{e}"
     );
     assert!(!e.contains("MPI_ABORT"), "a rank was aborted: {e}");
+    // Frame 0, then the last good state (the step before), whole from rank 0.
     let pvd = Pvd::read(&dir.join("frames.pvd")).unwrap();
-    assert_eq!(pvd.entries().len(), 1, "{:?}", pvd.entries());
+    assert_eq!(pvd.entries().len(), 2, "{:?}", pvd.entries());
     assert!(!dir.join("frame_000001.pvtu").exists());
+    assert!(dir.join("frame_000001.vtu").is_file());
+    assert_eq!(read_json(&dir.join("summary.json"))["status"], "failed");
 }
 
 /// A frame rank 0 cannot write (gathered, the default) or a checkpoint
@@ -371,6 +375,25 @@ fn output_rank_0_cannot_write_stops_every_rank_with_the_reason() {
                 kept > 0 && frames.is_none_or(|f| kept == f),
                 "{ranks} ranks, {blocked}: {kept} frames"
             );
+            // Stopped as a failed step is: the summary says so, the state
+            // before the step is kept, and no temporary is left behind.
+            let s = read_json(&dir.join("summary.json"));
+            assert_eq!(s["status"], "failed", "{ranks} ranks, {blocked}: {s}");
+            let failed = s["failed_step"].as_u64().unwrap();
+            assert_eq!(s["steps"].as_u64(), Some(failed - 1), "{ranks} ranks, {blocked}: {s}");
+            if frames.is_none() {
+                assert_eq!(failed, 10, "{ranks} ranks: {s}");
+                assert!(
+                    dir.join("checkpoint_000009.ckpt").is_file(),
+                    "{ranks} ranks: no checkpoint of step 9"
+                );
+            }
+            let temporaries: Vec<_> = std::fs::read_dir(&dir)
+                .unwrap()
+                .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+                .filter(|n| n.starts_with('.'))
+                .collect();
+            assert!(temporaries.is_empty(), "{ranks} ranks, {blocked}: {temporaries:?}");
         }
     }
 }

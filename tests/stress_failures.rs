@@ -329,6 +329,28 @@ fn damaged_or_foreign_checkpoints_are_refused() {
         .arg("--out")
         .arg(d.join("o3")));
     assert!(!ok && err.contains("checksum"), "{err}");
+    // A sound checkpoint with options that would change its scene, or an
+    // end it has passed: refused, naming the option, before any output.
+    let good = a.join("checkpoint_000002.ckpt");
+    for (k, (extra, named)) in [
+        (&["--weight", "cubic_spline"][..], "--weight"),
+        (&["--source", "density"][..], "--source"),
+        (&["--kernel", "wendland_c2"][..], "--kernel"),
+        (&["--end", "0.001"][..], "not after the checkpoint's time"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let out = d.join(format!("refused{k}"));
+        let (ok, _, err) = run(mpsph()
+            .args(["run", "--restart"])
+            .arg(&good)
+            .args(extra)
+            .arg("--out")
+            .arg(&out));
+        assert!(!ok && err.contains(named), "{extra:?}: {err}");
+        assert!(!out.exists(), "{extra:?}: the output folder was made");
+    }
 }
 
 #[test]

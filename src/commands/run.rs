@@ -265,15 +265,33 @@ fn output_folder(args: &RunArgs) -> PathBuf {
 /// The scene stored in a checkpoint, with `--end` applied (the only override
 /// a restart accepts: the others would change the run being continued).
 fn scene_of_checkpoint(c: &Checkpoint, args: &RunArgs, file: &Path) -> Result<(String, Scene)> {
-    if args.scene.is_some() || args.method.is_some() || args.spacing.is_some() {
+    let given = [
+        (args.scene.is_some(), "a scene file"),
+        (args.method.is_some(), "--method"),
+        (args.spacing.is_some(), "--spacing"),
+        (args.weight.is_some(), "--weight"),
+        (args.kernel.is_some(), "--kernel"),
+        (args.source.is_some(), "--source"),
+    ];
+    if let Some((_, what)) = given.iter().find(|(g, _)| *g) {
         bail!(
-            "--restart {}: the checkpoint holds the scene; give no scene file, --method or --spacing",
+            "--restart {}: the checkpoint holds the scene, and {what} would change it; \
+             give no scene file, --method, --spacing, --weight, --kernel or --source (--end may move the end)",
             file.display()
         );
     }
     let what = format!("the scene stored in {}", file.display());
     let mut s = Scene::parse(&what, &c.scene_toml)?;
     if let Some(t) = args.end {
+        if t.is_finite() && t <= c.time {
+            bail!(
+                "--restart {}: --end {} s is not after the checkpoint's time, {} s (step {}): give a later end",
+                file.display(),
+                scene::Shown(t),
+                c.time,
+                c.step
+            );
+        }
         s.time.end = t;
     }
     s.validate(&what)?;
@@ -292,6 +310,9 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         Some((c, f)) => scene_of_checkpoint(c, args, f)?,
         None => load_scene(args)?,
     };
+    if args.max_steps == Some(0) {
+        bail!("--max-steps 0: give a number of steps ≥ 1 (or leave it out to run to the scene's end)");
+    }
     if args.checkpoint_every == Some(0) {
         bail!("--checkpoint-every 0: give a number of steps ≥ 1");
     }
@@ -319,6 +340,15 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
     let (fluid, all) = scene::particle_count(&scene);
     let per_particle = bytes_per_particle(scene.dim());
     let estimate = all.saturating_mul(per_particle).saturating_add(BASE_BYTES);
+    // A count past a billion in exponent form (a mistyped spacing saturates it).
+    let shown = |n: u64| {
+        if n < 1_000_000_000 {
+            n.to_string()
+        } else {
+            format!("{:.1e}", n as f64)
+        }
+    };
+    let (fluid, all) = (shown(fluid), shown(all));
     let available = available_memory_bytes();
     if root && !args.quiet {
         eprintln!(
@@ -331,7 +361,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         bail!(
             "{name}: `spacing` = {} m gives {all} particles ({fluid} fluid), about {} MB of memory at {} bytes a particle, \
              and this machine has {} MB available: give a larger spacing, or --allow-large to run anyway",
-            scene.spacing,
+            scene::Shown(scene.spacing),
             estimate / 1_000_000,
             per_particle,
             a / 1_000_000
@@ -681,25 +711,46 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
             row.extend(metrics.row(t, on).into_iter().map(Value::from));
             written = written.and(ts.row(&row));
         }
+        // A frame, snapshot, row or checkpoint that cannot be written stops
+        // the run as a failed step does: the last good state is kept on disk
+        // (if the disk takes it) and the summary says why.
+        let mut output: Result<()> = Ok(());
         if frame_due {
-            frame_writer.write(&mut frames, (&state, &whole), t, step)?;
+            output = frame_writer.write(&mut frames, (&state, &whole), t, step);
             next_frame += frame_dt;
         }
-        while snapshots.first().is_some_and(|s| t >= s.1 * (1.0 - 1e-9)) {
+        while output.is_ok() && snapshots.first().is_some_and(|s| t >= s.1 * (1.0 - 1e-9)) {
             let (label, _) = snapshots.remove(0);
             if let Some(f) = &folder {
                 let png = f.root().join(format!("snapshot_{label}.png"));
                 written = written.and_then(|()| snapshot(&png, here, &view, (&label, t)));
             }
         }
-        if checkpoint_due {
+        if checkpoint_due && output.is_ok() {
             written =
                 written.and_then(|()| checkpoint(here, (step, t, next_frame), counts, solver.ppe.history()).map(drop));
             // Both this run and one restarted here start the next step from a
             // fresh AMG hierarchy, so they take the same iterates.
             solver.ppe.force_rebuild();
         }
-        written_together(session, written, &format!("the output of step {step} (t = {t:.6e} s)"))?;
+        if output.is_ok() {
+            output = written_together(session, written, &format!("the output of step {step} (t = {t:.6e} s)"));
+        }
+        if let Err(e) = output {
+            if let Some(rk) = ranks
+                .as_mut()
+                .filter(|_| e.downcast_ref::<parallel::Collective>().is_some())
+            {
+                // Every rank stops here together: rank 0 keeps the whole last good state.
+                let mut good = Particles::default();
+                rk.gather(session, &last_good, total, &mut good)?;
+                if root {
+                    last_good = good;
+                }
+            }
+            failure = Some(e);
+            break;
+        }
         progress.update(step as u64, t, dt);
         if stop[0] > 0.0 {
             progress.finish(step as u64, t);
@@ -728,25 +779,34 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
     progress.finish(step as u64, t);
     let wall = wall0.elapsed().as_secs_f64();
     if let Some(ts) = series {
-        ts.finish()?;
+        // After a failure the run reports it, whatever the series' last write does.
+        let finished = ts.finish();
+        if failure.is_none() {
+            finished?;
+        }
     }
     let failure = match failure {
         None => None,
         Some(e) => {
             // Keep the last good state on disk (a frame and a checkpoint), then report.
-            let saved = match frames.as_mut() {
-                Some(fr) => fr
-                    .write(&last_good, t_good, step_good as u64)
-                    .map(|p| format!("; last good state (step {step_good}) in {}", p.display())),
-                None => Ok(String::new()),
+            let mut kept = Vec::new();
+            if let Some(fr) = frames.as_mut() {
+                kept.push(match fr.write(&last_good, t_good, step_good as u64) {
+                    Ok(p) => format!("frame {}", p.display()),
+                    Err(w) => format!("its frame could not be written ({w:#})"),
+                });
+            }
+            match checkpoint(&last_good, (step_good, t_good, next_frame), counts, pc_good) {
+                Ok(Some(p)) => kept.push(format!("checkpoint {}", p.display())),
+                Ok(None) => {}
+                Err(w) => kept.push(format!("its checkpoint could not be written ({w:#})")),
+            }
+            let saved = if kept.is_empty() {
+                String::new()
+            } else {
+                format!("; last good state (step {step_good}): {}", kept.join(", "))
             };
-            let saved = saved.unwrap_or_else(|w| format!("; writing the last good state failed too: {w:#}"));
-            let ck = match checkpoint(&last_good, (step_good, t_good, next_frame), counts, pc_good) {
-                Ok(Some(p)) => format!(" and checkpoint {}", p.display()),
-                Ok(None) => String::new(),
-                Err(w) => format!("; writing its checkpoint failed: {w:#}"),
-            };
-            Some(e.context(format!("the run stopped{saved}{ck}")))
+            Some(e.context(format!("the run stopped{saved}")))
         }
     };
     let owned_now = state.len();
@@ -790,8 +850,9 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         .insert("threads", rayon::current_num_threads())?
         .insert("particles", total)?
         .insert("fluid_particles", state.count(Kind::Fluid))?
-        .insert("steps", step)?
-        .insert("time", t)?;
+        // A failed run's: the steps that completed and passed their checks.
+        .insert("steps", if failure.is_some() { step_good } else { step })?
+        .insert("time", if failure.is_some() { t_good } else { t })?;
     if let Some(e) = &failure {
         // The diagnosis, and the metrics of the last good state.
         summary

@@ -203,6 +203,22 @@ impl Checkpoint {
             *v = (0..n).map(|_| r.f64()).collect::<Result<_>>()?;
         }
         p.free_surface = (0..n).map(|_| Ok(r.u8()? != 0)).collect::<Result<_>>()?;
+        // A state no run writes (a checkpoint is taken of a good state only):
+        // refused rather than run on from, or reported as the last good state.
+        ensure!(
+            time.is_finite() && time >= 0.0 && !next_frame.is_nan(),
+            "{what}: time {time} s, next frame at {next_frame} s: a run's time is finite and not negative"
+        );
+        let bad = (0..n).find(|&i| {
+            let finite = |v: &Vec3| v.iter().all(|c| c.is_finite());
+            !(finite(&p.x[i]) && finite(&p.u[i]) && p.p[i].is_finite() && p.n[i].is_finite())
+        });
+        if let Some(i) = bad {
+            bail!(
+                "{what}: particle {} has a position, velocity, pressure or number density that is not finite",
+                p.id[i]
+            );
+        }
         Ok(Checkpoint {
             scene_name,
             scene_toml,
@@ -368,5 +384,21 @@ mod tests {
         bad[last] ^= 1;
         let e = Checkpoint::from_bytes(&bad, "t").unwrap_err().to_string();
         assert!(e.contains("checksum"), "{e}");
+    }
+
+    #[test]
+    fn a_state_no_run_writes_is_refused_under_a_valid_checksum() {
+        let mut c = sample();
+        c.particles.u[1].y = f64::NAN;
+        let e = Checkpoint::from_bytes(&c.to_bytes(), "t").unwrap_err().to_string();
+        assert!(e.contains("particle 1") && e.contains("not finite"), "{e}");
+        let mut c = sample();
+        c.particles.x[0].x = f64::INFINITY;
+        let e = Checkpoint::from_bytes(&c.to_bytes(), "t").unwrap_err().to_string();
+        assert!(e.contains("particle 0"), "{e}");
+        let mut c = sample();
+        c.time = -0.5;
+        let e = Checkpoint::from_bytes(&c.to_bytes(), "t").unwrap_err().to_string();
+        assert!(e.contains("time -0.5 s"), "{e}");
     }
 }

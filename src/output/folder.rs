@@ -143,10 +143,17 @@ pub fn is_run_file(name: &str) -> bool {
                     .all(|d| !d.is_empty() && d.bytes().all(|b| b.is_ascii_digit()))
             })
         || numbered("checkpoint_", &plain_ext)
-        || name
-            .strip_prefix("plot_")
-            .and_then(|r| r.strip_suffix(".png"))
-            .is_some_and(|n| !n.is_empty())
+        || ["plot_", "snapshot_"].iter().any(|prefix| {
+            name.strip_prefix(prefix)
+                .and_then(|r| r.strip_suffix(".png"))
+                .is_some_and(|n| !n.is_empty())
+        })
+        // The dam break's front plot, and a failed pressure system with
+        // PETSc's `.info` beside each file (`PressureSolver::dump`).
+        || name == "front.png"
+        || ["ppe_failed_A.bin", "ppe_failed_b.bin"]
+            .iter()
+            .any(|f| name.strip_prefix(f).is_some_and(|r| r.is_empty() || r == ".info"))
 }
 
 #[cfg(test)]
@@ -196,6 +203,14 @@ mod tests {
             "frame_000002.pvtu",
             "frame_000002_1.vtu",
         ];
+        let run3 = [
+            "front.png",
+            "snapshot_T4.png",
+            "ppe_failed_A.bin",
+            "ppe_failed_A.bin.info",
+            "ppe_failed_b.bin",
+            "ppe_failed_b.bin.info",
+        ];
         let user = [
             "notes.txt",
             "scene.toml",
@@ -203,9 +218,12 @@ mod tests {
             "frames.pvd.bak",
             "frame_000002_x.vtu",
             ".notes.txt.tmp1",
+            "front.png.bak",
+            "ppe_failed_A.bin.old",
             "sub",
         ];
-        for n in run.iter().chain(&run2).chain(&user[..6]) {
+        let last = user.len() - 1;
+        for n in run.iter().chain(&run2).chain(&run3).chain(&user[..last]) {
             std::fs::write(d.join(n), "x").unwrap();
         }
         let f = OutputFolder::create(&d, true).unwrap();
