@@ -34,10 +34,10 @@ pub struct RunArgs {
     #[arg(long)]
     pub force: bool,
     /// Override the particle spacing l0 [m].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub spacing: Option<f64>,
     /// Override the end time [s].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub end: Option<f64>,
     /// Stop after this many steps.
     #[arg(long)]
