@@ -468,3 +468,38 @@ fn explicit_viscosity_refuses_a_step_past_its_limit_and_implicit_has_none() {
     assert!(im["viscous_ksp_iterations"].as_u64().unwrap() > 0);
     assert!(im["explicit_viscous_limit"].is_null());
 }
+
+/// A solver option PETSc cannot take (an unknown preconditioner) is an
+/// error before the run touches its output folder: `--force` over an
+/// earlier run's folder keeps that run's files, byte for byte.
+#[test]
+fn an_unknown_solver_type_is_refused_before_the_output_is_replaced() {
+    let d = scratch("unknown-pc");
+    let out = d.join("run");
+    let (ok, _, err) = run(mpsph()
+        .args(["run", "--spacing", "0.0146", "--max-steps", "2", "--quiet", "--out"])
+        .arg(&out));
+    assert!(ok, "{err}");
+    let before = std::fs::read(out.join("summary.json")).unwrap();
+    let files = std::fs::read_dir(&out).unwrap().count();
+    let (ok, _, err) = run(mpsph()
+        .args([
+            "run",
+            "--spacing",
+            "0.0146",
+            "--max-steps",
+            "2",
+            "--quiet",
+            "--force",
+            "--out",
+        ])
+        .arg(&out)
+        .args(["--", "-pc_type", "nosuchpc"]));
+    assert!(!ok, "ran with an unknown preconditioner");
+    assert!(
+        err.contains("nosuchpc") && err.contains("PETSc options of the pressure solve"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(out.join("summary.json")).unwrap(), before);
+    assert_eq!(std::fs::read_dir(&out).unwrap().count(), files);
+}

@@ -177,6 +177,21 @@ impl<'s> Ksp<'s> {
         Ok(true)
     }
 
+    /// Reads the options database as the first solve will, on a KSP of the
+    /// same prefix made for that and destroyed after: an unknown solver or
+    /// preconditioner type, or a bad value, is an error now, before a run
+    /// has made or cleared its output folder, rather than at its first step.
+    pub fn check_options(&self) -> Result<()> {
+        let mut raw = Self::create_raw(self.session, &self.config)?;
+        let read = self.session.with_defaults(&self.defaults, || {
+            // SAFETY: a valid KSP, ours alone.
+            check("KSPSetFromOptions", unsafe { ffi::KSPSetFromOptions(raw) })
+        });
+        // SAFETY: created above and not used again.
+        unsafe { ffi::KSPDestroy(&mut raw) };
+        read
+    }
+
     /// `KSPCreate` with the prefix and tolerances of `config`.
     fn create_raw(session: &'s Session, config: &KspConfig) -> Result<ffi::KSP> {
         let mut raw: ffi::KSP = std::ptr::null_mut();

@@ -38,7 +38,7 @@ use crate::scene::{
     Gradient, GradientCorrection, GravityForm, Positions, Scene, Setup, Source, ViscousLimit, WallModel, WallRows,
 };
 use crate::workspace::Workspace;
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use free_surface::SurfaceDetector;
 use nalgebra::Matrix3;
 use rayon::prelude::*;
@@ -268,6 +268,13 @@ impl<'s> Projection<'s> {
         } else {
             None
         };
+        // An unknown solver or preconditioner type, or a bad value, is an
+        // error now, before a run makes or clears its output folder.
+        ppe.check_options().context("the PETSc options of the pressure solve")?;
+        if let Some(v) = &implicit {
+            v.check_options()
+                .context("the PETSc options of the viscous solve (prefix viscous_)")?;
+        }
         Ok(Projection {
             session,
             explicit_limit,

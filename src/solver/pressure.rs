@@ -717,6 +717,11 @@ impl<'s> PressureSolver<'s> {
         })
     }
 
+    /// Reads the PETSc options as the first solve will ([`Ksp::check_options`]).
+    pub fn check_options(&self) -> anyhow::Result<()> {
+        Ok(self.ksp.check_options()?)
+    }
+
     /// The last matrix's values array, idle from this solve to the next
     /// assembly (which takes it back from the `Workspace` it is lent to):
     /// the stages between use its memory instead of mapping their own.

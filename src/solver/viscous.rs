@@ -113,6 +113,11 @@ impl<'s> ImplicitViscous<'s> {
         })
     }
 
+    /// Reads the PETSc options (prefix `viscous_`) as the first solve will.
+    pub fn check_options(&self) -> anyhow::Result<()> {
+        Ok(self.ksp.check_options()?)
+    }
+
     /// Replaces the fluid velocities `u` (`u^n` on entry, walls holding their
     /// mirrored values) by `u*`, with `nu_dt = ν Δt`. Returns the solves' stats
     /// (iterations summed over the components). With a `halo` (particles
