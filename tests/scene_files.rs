@@ -198,3 +198,25 @@ fn a_scene_too_big_for_the_machine_is_refused_before_it_starts() {
     );
     assert!(!out.exists(), "the refused run wrote its output folder");
 }
+
+#[test]
+fn densities_and_steps_no_machine_can_use_are_rejected_with_range() {
+    for bad in ["1e308", "1e-300", "0.0"] {
+        let e = rejected("density = 1000.0", &format!("density = {bad}"));
+        assert!(e.contains("fluid.density") && e.contains("[1e-6, 1000000]"), "{e}");
+    }
+    // 0.9 s in steps of 1e-12 s: 9·10¹¹ steps.
+    let e = rejected("[time]\n", "[time]\ndt = 1e-12\n");
+    assert!(e.contains("time.dt") && e.contains("at most 10⁹ steps"), "{e}");
+    // Shown in exponent form, not 300 digits.
+    let e = rejected("density = 1000.0", "density = 1e300");
+    assert!(e.contains("= 1e300:"), "{e}");
+}
+
+#[test]
+fn a_scene_that_is_not_a_small_file_is_refused_before_it_is_read() {
+    let e = Scene::load(std::path::Path::new("/dev/zero"))
+        .expect_err("accepted")
+        .to_string();
+    assert!(e.contains("/dev/zero") && e.contains("more than 4 MiB"), "{e}");
+}

@@ -219,12 +219,17 @@ impl Scene {
                 Ok(())
             } else {
                 let (l, h) = (if open_lo { "(" } else { "[" }, if open_hi { ")" } else { "]" });
-                Err(err(key, format!("= {}: must lie in {l}{lo}, {hi}{h}", Shown(v))))
+                Err(err(
+                    key,
+                    format!("= {}: must lie in {l}{}, {}{h}", Shown(v), Shown(lo), Shown(hi)),
+                ))
             }
         };
         let within = |key: &str, v: f64, lo: f64, hi: f64, open_lo: bool| between(key, v, (lo, open_lo), (hi, false));
         positive("spacing", self.spacing)?;
-        positive("fluid.density", self.fluid.density)?;
+        // Wide of any liquid's, in SI or in units of the flow: beyond, ρ/Δt²
+        // and ρ c² overflow or vanish in the pressure's terms.
+        within("fluid.density", self.fluid.density, 1e-6, 1e6, false)?;
         within("fluid.viscosity", self.fluid.viscosity, 0.0, 1e3, false)?;
         let dimension = match &self.case {
             Case::Shapes(c) => Some(c.dimension),
@@ -247,7 +252,7 @@ impl Scene {
                 within("fluid.gravity (|g|)", self.fluid.gravity.magnitude(), 0.0, 1e3, false)?;
             }
         }
-        positive("fluid.sound_speed", self.fluid.sound_speed)?;
+        within("fluid.sound_speed", self.fluid.sound_speed, 1e-6, 1e8, false)?;
         match &self.method {
             Method::Mps(m) | Method::IsphTwin(m) => {
                 for (k, v) in [
@@ -330,6 +335,17 @@ impl Scene {
         within("time.diffusion", t.diffusion, 0.0, 1.0, true)?;
         if let Some(dt) = t.dt {
             positive("time.dt", dt)?;
+            // A run of more steps than any machine takes is a typing error.
+            if t.end / dt > 1e9 {
+                return Err(err(
+                    "time.dt",
+                    format!(
+                        "= {} s: time.end / time.dt = {} steps; give at most 10⁹ steps (a larger dt or an earlier end)",
+                        Shown(dt),
+                        Shown(t.end / dt)
+                    ),
+                ));
+            }
         }
         if let Some(dt) = t.dt_max {
             positive("time.dt_max", dt)?;
