@@ -51,9 +51,12 @@ impl OutputFolder {
                 shown.join(", ")
             );
         }
+        // The plots the previous run listed in its summary (a probe's or
+        // gauge's is named after it, so no name rule finds it).
+        let listed = listed_plots(&path.join(SUMMARY));
         let mut kept = Vec::new();
         for (name, p) in entries {
-            if p.is_file() && is_run_file(&name) {
+            if p.is_file() && (is_run_file(&name) || listed.contains(&name)) {
                 std::fs::remove_file(&p)
                     .with_context(|| format!("cannot remove {} of the previous run", p.display()))?;
             } else {
@@ -115,6 +118,24 @@ impl OutputFolder {
     pub fn plot_path(&self, name: &str) -> PathBuf {
         self.root.join(format!("plot_{name}.png"))
     }
+}
+
+/// The file names of the PNG plots a run's `summary.json` lists under
+/// `plots` (none if it cannot be read).
+fn listed_plots(summary: &Path) -> Vec<String> {
+    let Ok(text) = std::fs::read_to_string(summary) else {
+        return Vec::new();
+    };
+    let Ok(json) = serde_json::from_str::<serde_json::Value>(&text) else {
+        return Vec::new();
+    };
+    json["plots"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|p| Path::new(p.as_str()?).file_name()?.to_str().map(str::to_string))
+        .filter(|n| n.ends_with(".png") && !n.starts_with('.'))
+        .collect()
 }
 
 /// True for the names of files an mpsph run writes (those `--force` may delete).
@@ -236,6 +257,26 @@ mod tests {
         want.sort();
         assert_eq!(left, want);
         assert_eq!(f.kept().len(), user.len());
+    }
+
+    #[test]
+    fn force_removes_the_plots_the_last_summary_lists() {
+        let d = Scratch::unmade("folder-listed");
+        std::fs::create_dir_all(&d).unwrap();
+        for n in ["P1.png", "H2.png", "notes.png"] {
+            std::fs::write(d.join(n), "x").unwrap();
+        }
+        std::fs::write(
+            d.join(SUMMARY),
+            r#"{"plots": ["runs/x/P1.png", "H2.png", "notes.txt"]}"#,
+        )
+        .unwrap();
+        OutputFolder::create(&d, true).unwrap();
+        let left: Vec<String> = std::fs::read_dir(&d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(left, vec!["notes.png"]);
     }
 
     #[test]
