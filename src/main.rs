@@ -139,8 +139,15 @@ fn with_petsc(petsc: &[String], threads: Option<usize>, f: impl FnOnce(&Session)
 /// signal for a run a signal stopped, as a shell reports a job, else 1.
 fn report(e: &anyhow::Error) -> ExitCode {
     mpsph::eprint_line(&format!("error: {e:#}"));
-    match e.downcast_ref::<commands::run::Interrupted>() {
-        Some(i) => ExitCode::from((128 + i.signal).clamp(0, 255) as u8),
+    let signal = e
+        .downcast_ref::<commands::run::Interrupted>()
+        .map(|i| i.signal)
+        .or_else(|| {
+            e.downcast_ref::<mpsph::study::point::PointInterrupted>()
+                .map(|i| i.signal)
+        });
+    match signal {
+        Some(s) => ExitCode::from((128 + s).clamp(0, 255) as u8),
         None => ExitCode::FAILURE,
     }
 }
@@ -168,15 +175,40 @@ fn tune_mpi_singleton() {
     }
 }
 
+/// This process's rank and the number of ranks, when a launcher (mpirun,
+/// srun, hydra) started it: read from the environment the launcher sets.
+fn launched_ranks() -> Option<(usize, usize)> {
+    let var = |name: &str| std::env::var(name).ok()?.parse::<usize>().ok();
+    [
+        ("OMPI_COMM_WORLD_RANK", "OMPI_COMM_WORLD_SIZE"),
+        ("PMI_RANK", "PMI_SIZE"),
+        ("PMIX_RANK", "PMIX_SIZE"),
+    ]
+    .iter()
+    .find_map(|(r, n)| Some((var(r)?, var(n)?)))
+}
+
 fn main() -> ExitCode {
     mpsph::mark_process_start();
     mpsph::memory::restore_allocator();
     tune_mpi_singleton();
     let cli = Cli::parse();
     let threads = cli.threads;
-    let one_rank = |f: &dyn Fn() -> anyhow::Result<()>| match mpsph::threads::init(threads, 1).and_then(|_| f()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => report(&e),
+    let one_rank = |f: &dyn Fn() -> anyhow::Result<()>| {
+        if let Some((rank, size)) = launched_ranks().filter(|&(_, size)| size > 1) {
+            // Each rank would run the whole command into the same files (a
+            // study's children into the same folders): refused, said once.
+            if rank == 0 {
+                mpsph::eprint_line(&format!(
+                    "error: this command runs on one process (its runs are child processes of their own); it was started as {size} MPI ranks: start it without mpirun"
+                ));
+            }
+            return ExitCode::FAILURE;
+        }
+        match mpsph::threads::init(threads, 1).and_then(|_| f()) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => report(&e),
+        }
     };
     match cli.command {
         Command::Poisson { args, petsc } => with_petsc(&petsc, threads, |s| commands::poisson::run(s, &args)),

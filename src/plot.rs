@@ -115,7 +115,11 @@ pub fn line_plot(
         let _ = std::fs::remove_file(&tmp);
         return Err(e).with_context(|| format!("drawing {}", path.display()));
     }
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+    std::fs::rename(&tmp, path).map_err(|e| {
+        // Not left behind: the drawing never reached its name.
+        let _ = std::fs::remove_file(&tmp);
+        anyhow!("renaming {} to {}: {e}", tmp.display(), path.display())
+    })
 }
 
 /// `dir/.name.tmp.png`: same directory (so the rename is atomic), same extension.
@@ -283,7 +287,11 @@ pub fn particle_plot(
         let _ = std::fs::remove_file(&tmp);
         return Err(e).with_context(|| format!("drawing {}", path.display()));
     }
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+    std::fs::rename(&tmp, path).map_err(|e| {
+        // Not left behind: the drawing never reached its name.
+        let _ = std::fs::remove_file(&tmp);
+        anyhow!("renaming {} to {}: {e}", tmp.display(), path.display())
+    })
 }
 
 /// An axis label: up to 3 decimals without trailing zeros, or scientific
@@ -340,6 +348,21 @@ mod tests {
             assert!(bytes.len() > 5_000, "{} bytes", bytes.len());
             assert!(!temporary_name(&p).unwrap().exists());
         }
+    }
+
+    #[test]
+    fn a_plot_that_cannot_take_its_name_leaves_no_temporary() {
+        let dir = Scratch::new("plot-blocked");
+        let p = dir.join("blocked.png");
+        std::fs::create_dir(&p).unwrap();
+        let s = [Series {
+            label: "x".into(),
+            points: vec![(0.0, 1.0), (1.0, 2.0)],
+            markers: false,
+        }];
+        let e = line_plot(&p, "t", "x", "y", &s, false, false).unwrap_err();
+        assert!(format!("{e:#}").contains("renaming"), "{e:#}");
+        assert!(!temporary_name(&p).unwrap().exists());
     }
 
     #[test]

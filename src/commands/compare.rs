@@ -30,10 +30,10 @@ pub struct CompareArgs {
     #[arg(long, value_enum)]
     pub method: Option<MethodChoice>,
     /// Override the particle spacing l0 [m].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub spacing: Option<f64>,
     /// Override the end time [s].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub end: Option<f64>,
     /// Stop each run after this many steps.
     #[arg(long)]
@@ -73,6 +73,16 @@ pub fn parse_solvers(path: &Path, text: &str) -> Result<Vec<OptionSet>> {
                 at()
             );
         }
+        if name.chars().all(|c| c == '.') {
+            bail!("{}: the set name `{name}` cannot name a folder", at());
+        }
+        // Each set's runs go in a folder of its name, beside the comparison's own files.
+        if ["compare.md", "compare.csv"].contains(&name) || name.starts_with("plot_") {
+            bail!(
+                "{}: the set name `{name}` is taken by the comparison's own files (compare.md, compare.csv, plot_*.png)",
+                at()
+            );
+        }
         if sets.iter().any(|s| s.name == name) {
             bail!("{}: the set `{name}` is named twice", at());
         }
@@ -100,6 +110,15 @@ pub fn run(args: &CompareArgs, petsc: &[String]) -> Result<()> {
             bail!("--only: no set `{m}` in {}", args.solvers.display());
         }
         sets.retain(|s| args.only.contains(&s.name));
+    }
+    // What every set's run is given: checked once, not failed by every set.
+    for (what, v) in [("--spacing", args.spacing), ("--end", args.end)] {
+        if let Some(v) = v.filter(|v| !(v.is_finite() && *v > 0.0)) {
+            bail!("{what} {v}: give a positive number");
+        }
+    }
+    if args.max_steps == Some(0) {
+        bail!("--max-steps 0: give a number of steps ≥ 1 (or leave it out to run to the end)");
     }
     let scene = Scene::load(&args.scene)?;
     let Some(&metric) = study::error_metrics(&scene.case).first() else {
@@ -299,5 +318,12 @@ mod tests {
         let e = parse_solvers(p, "a/b: -x\n").unwrap_err().to_string();
         assert!(e.contains("a/b"), "{e}");
         assert!(parse_solvers(p, "# nothing\n").is_err());
+        // Names of the comparison's own files, or of no folder: refused at their line.
+        for bad in ["compare.md", "compare.csv", "plot_iterations.png", "..", "."] {
+            let e = parse_solvers(p, &format!("ok: -x\n{bad}: -y\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("sets.txt line 2") && e.contains(bad), "{bad}: {e}");
+        }
     }
 }

@@ -127,8 +127,11 @@ pub fn run(args: &ConsistencyArgs) -> anyhow::Result<()> {
 }
 
 fn check(args: &ConsistencyArgs) -> anyhow::Result<()> {
-    if args.re.is_empty() || args.re.iter().any(|r| !(r.is_finite() && *r > 0.0)) {
-        bail!("--re must list positive numbers of lattice spacings, not {:?}", args.re);
+    if args.re.is_empty() || args.re.iter().any(|r| !(r.is_finite() && *r > 1.0 && *r <= 8.0)) {
+        bail!(
+            "--re {:?}: each r_e in lattice spacings must lie in (1, 8] (r_e ≤ l0 has no neighbours)",
+            args.re
+        );
     }
     if args.jitter.is_empty() || args.jitter.iter().any(|j| !(0.0..0.5).contains(j)) {
         bail!(
@@ -140,6 +143,19 @@ fn check(args: &ConsistencyArgs) -> anyhow::Result<()> {
         bail!(
             "--sizes must list at least two increasing particle counts per unit length, not {:?}",
             args.sizes
+        );
+    }
+    // The largest box: n^d particles (a guard against a mistyped size, the
+    // allocation of which aborted the process: 10⁸ is 10 GB before the pairs).
+    let n = args.sizes[args.sizes.len() - 1] as f64;
+    let particles = n.powi(args.dim.clamp(2, 3) as i32);
+    if particles > 1e8 {
+        bail!(
+            "--sizes {:?}: the largest, {n} a unit length, is {} particles in {}D; give at most 10⁸ ({} a unit length)",
+            args.sizes,
+            crate::scene::Shown(particles),
+            args.dim,
+            (1e8f64.powf(1.0 / args.dim.clamp(2, 3) as f64) + 1e-9).floor()
         );
     }
     Ok(())

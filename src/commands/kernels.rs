@@ -40,8 +40,12 @@ const N_Q: usize = 200;
 
 pub fn run(args: &KernelsArgs) -> anyhow::Result<()> {
     let dim = Dim::new(args.dim).with_context(|| format!("--dim must be 2 or 3, not {}", args.dim))?;
-    if !(args.re.is_finite() && args.re > 0.0) {
-        bail!("--re must be a positive number of lattice spacings, not {}", args.re);
+    // As in a scene (`method.re_*`): r_e ≤ l0 reaches no neighbour on the lattice.
+    if !(args.re.is_finite() && args.re > 1.0 && args.re <= 8.0) {
+        bail!(
+            "--re {}: r_e in lattice spacings must lie in (1, 8] (r_e ≤ l0 has no neighbours)",
+            args.re
+        );
     }
     let subject = match (&args.weight, &args.kernel) {
         (Some(name), None) => Subject::Weight(weight_by_name(name)?),

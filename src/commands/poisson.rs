@@ -22,6 +22,9 @@ pub struct PoissonArgs {
 }
 
 pub fn run(session: &Session, args: &PoissonArgs) -> Result<()> {
+    if !(args.rtol > 0.0 && args.rtol < 1.0) {
+        anyhow::bail!("--rtol {}: a relative tolerance lies in (0, 1)", args.rtol);
+    }
     let root = session.rank() == 0;
     let mut results: Vec<PoissonResult> = Vec::new();
     for &n in &args.n {

@@ -57,6 +57,9 @@ pub fn run(session: &Session, args: &ResolveArgs) -> Result<()> {
 
 /// Loads `A`, `b` and solves `A x = b` from `x = 0`.
 pub fn resolve(session: &Session, args: &ResolveArgs) -> Result<Resolved> {
+    if !(args.rtol > 0.0 && args.rtol < 1.0) {
+        bail!("--rtol {}: a relative tolerance lies in (0, 1)", args.rtol);
+    }
     let mut a = Matrix::load_binary(session, &args.matrix)
         .with_context(|| format!("cannot load the matrix {} (PETSc binary)", args.matrix.display()))?;
     let mut b = Vector::load_binary(session, &args.rhs)

@@ -298,18 +298,8 @@ fn scene_of_checkpoint(c: &Checkpoint, args: &RunArgs, file: &Path) -> Result<(S
     Ok((c.scene_name.clone(), s))
 }
 
-pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
-    let t_run = Instant::now();
-    // A restart reads its checkpoint in full before the output folder is made
-    // (`--force` may clear the folder the checkpoint is in).
-    let mut start = match &args.restart {
-        Some(f) => Some((Checkpoint::read(f)?, f.clone())),
-        None => None,
-    };
-    let (name, scene) = match &start {
-        Some((c, f)) => scene_of_checkpoint(c, args, f)?,
-        None => load_scene(args)?,
-    };
+/// The run's own arguments, each against its range.
+fn check_run_args(args: &RunArgs) -> Result<()> {
     if args.max_steps == Some(0) {
         bail!("--max-steps 0: give a number of steps ≥ 1 (or leave it out to run to the scene's end)");
     }
@@ -325,6 +315,28 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
             args.rebalance_above
         );
     }
+    Ok(())
+}
+
+pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
+    let t_run = Instant::now();
+    // A restart reads its checkpoint in full before the output folder is made
+    // (`--force` may clear the folder the checkpoint is in).
+    // Every rank reads the same inputs: they stop together, rank 0 saying
+    // why, or go on together (`Collective::agree`, here and below).
+    let read = (|| {
+        let start = match &args.restart {
+            Some(f) => Some((Checkpoint::read(f)?, f.clone())),
+            None => None,
+        };
+        let (name, scene) = match &start {
+            Some((c, f)) => scene_of_checkpoint(c, args, f)?,
+            None => load_scene(args)?,
+        };
+        check_run_args(args)?;
+        Ok((start, name, scene))
+    })();
+    let (mut start, name, scene) = parallel::Collective::agree(session, read)?;
     // A restart keeps the interval of the run it continues (bit-for-bit needs
     // the same forced AMG rebuilds); `--checkpoint-every` overrides it.
     let every = args.checkpoint_every.or_else(|| {
@@ -357,16 +369,19 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
             available.map_or("?".into(), |a| (a / 1_000_000).to_string())
         );
     }
-    if let Some(a) = available.filter(|&a| estimate > a && !args.allow_large) {
-        bail!(
+    // Each rank's machine (their memory may differ): agreed.
+    let fits = match available.filter(|&a| estimate > a && !args.allow_large) {
+        Some(a) => Err(anyhow::anyhow!(
             "{name}: `spacing` = {} m gives {all} particles ({fluid} fluid), about {} MB of memory at {} bytes a particle, \
              and this machine has {} MB available: give a larger spacing, or --allow-large to run anyway",
             scene::Shown(scene.spacing),
             estimate / 1_000_000,
             per_particle,
             a / 1_000_000
-        );
-    }
+        )),
+        None => Ok(()),
+    };
+    parallel::Collective::agree(session, fits)?;
     let setup = scene::build(&scene);
     let mut state = match start.as_mut() {
         Some((c, f)) => {
@@ -392,7 +407,8 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         }
         None => setup.particles.clone(),
     };
-    let mut solver = Projection::new(session, &scene, &setup).with_context(|| name.clone())?;
+    let made = Projection::new(session, &scene, &setup).with_context(|| name.clone());
+    let mut solver = parallel::Collective::agree(session, made)?;
     if let (Some(lim), false, true) = (solver.explicit_limit, args.quiet, root) {
         eprintln!(
             "explicit viscosity: stable for Δt ≤ C l0²/ν = {:.4e} s (C = {:.4}, from λ_max of the Laplacian on the lattice)",
@@ -427,10 +443,11 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
     // Only rank 0 writes.
     let folder_path = output_folder(args);
     let folder = if root {
-        Some(OutputFolder::create(&folder_path, args.force)?)
+        OutputFolder::create(&folder_path, args.force).map(Some)
     } else {
-        None
+        Ok(None)
     };
+    let folder = parallel::Collective::agree(session, folder)?;
     // Every rank takes part in writing a failed system (a collective PETSc view).
     solver.ppe.dump_dir = match (&folder, &ranks) {
         (Some(f), _) => Some(f.root().to_path_buf()),

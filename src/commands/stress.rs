@@ -26,7 +26,9 @@ pub struct StressArgs {
     /// Output folder.
     #[arg(long, default_value = "runs/stress")]
     pub out: PathBuf,
-    /// Run only the cases whose name contains this.
+    /// Run only the cases whose name contains this (dt_to_zero, viscous,
+    /// closed_tank, courant_jitter, lobovsky; the full suite adds
+    /// high_resolution and marin).
     #[arg(long)]
     pub only: Option<String>,
     /// Replace an earlier suite's table and runs in that folder.
@@ -814,9 +816,6 @@ pub fn run(args: &StressArgs) -> Result<()> {
             out.display()
         );
     }
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let t0 = Instant::now();
-    let mut rows = Vec::new();
     type Case = fn(&Path, bool, &mut Vec<Row>) -> Result<()>;
     let mut cases: Vec<(&str, Case)> = vec![
         ("dt_to_zero", dt_to_zero),
@@ -829,6 +828,24 @@ pub fn run(args: &StressArgs) -> Result<()> {
         cases.push(("high_resolution", |o, _, r| high_resolution(o, r)));
         cases.push(("marin", |o, _, r| marin_jittered(o, r)));
     }
+    if let Some(o) = &args.only {
+        if !cases.iter().any(|(name, _)| name.contains(o.as_str())) {
+            let names: Vec<&str> = cases.iter().map(|(n, _)| *n).collect();
+            bail!(
+                "--only {o}: no case of the {} suite has it in its name (cases: {}{})",
+                if args.quick { "quick" } else { "full" },
+                names.join(", "),
+                if args.quick {
+                    "; high_resolution and marin are in the full suite only"
+                } else {
+                    ""
+                }
+            );
+        }
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let t0 = Instant::now();
+    let mut rows = Vec::new();
     for (name, case) in cases {
         if args.only.as_ref().is_some_and(|o| !name.contains(o.as_str())) {
             continue;
@@ -904,8 +921,10 @@ mod tests {
             "{e}"
         );
         assert_eq!(std::fs::read_to_string(d.join("stress.csv")).unwrap(), "case,pass\n");
-        // With --force the (here empty) selection runs.
-        run(&StressArgs { force: true, ..args }).unwrap();
+        // With --force, a selection of no case is an error naming the cases.
+        let e = run(&StressArgs { force: true, ..args }).unwrap_err().to_string();
+        assert!(e.contains("no case") && e.contains("dt_to_zero, viscous"), "{e}");
+        assert_eq!(std::fs::read_to_string(d.join("stress.csv")).unwrap(), "case,pass\n");
     }
 
     #[test]

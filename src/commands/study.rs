@@ -36,7 +36,7 @@ pub struct StudyArgs {
     #[arg(long, value_enum, value_delimiter = ',')]
     pub sources: Vec<SourceChoice>,
     /// Override the end time [s].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub end: Option<f64>,
     /// Stop each run after this many steps.
     #[arg(long)]
@@ -137,6 +137,25 @@ pub fn run(args: &StudyArgs, petsc: &[String]) -> Result<()> {
     scene.validate(&name)?;
     if args.resolutions.contains(&0) {
         bail!("--resolutions: every resolution must be at least 1 particle across");
+    }
+    // A repeat would be a second point in the same folder, overwriting the first.
+    for (what, repeated) in [
+        ("--resolutions", has_repeat(&args.resolutions)),
+        ("--methods", has_repeat(&args.methods)),
+        ("--weights", has_repeat(&args.weights)),
+        ("--kernels", has_repeat(&args.kernels)),
+        ("--sources", has_repeat(&args.sources)),
+    ] {
+        if repeated {
+            bail!("{what}: a value is given twice (each would be a run in the same folder)");
+        }
+    }
+    // What every point is given: checked once, not failed by every point.
+    if let Some(t) = args.end.filter(|t| !(t.is_finite() && *t > 0.0)) {
+        bail!("--end {t}: give a positive time in seconds");
+    }
+    if args.max_steps == Some(0) {
+        bail!("--max-steps 0: give a number of steps ≥ 1 (or leave it out to run to the end)");
     }
     let (length, what) = study::reference_length(&scene.case);
     let metrics = study::error_metrics(&scene.case);
@@ -308,4 +327,9 @@ fn orders_table(lines: &[Line], points: &[Point], metrics: &[&str]) -> Table {
         t.push(row);
     }
     t
+}
+
+/// Whether a value of `v` comes twice.
+fn has_repeat<T: PartialEq>(v: &[T]) -> bool {
+    v.iter().enumerate().any(|(k, a)| v[..k].contains(a))
 }

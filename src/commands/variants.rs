@@ -24,9 +24,10 @@ use std::path::{Path, PathBuf};
 #[derive(clap::Args, Debug)]
 pub struct VariantsArgs {
     /// The variants, one a line: `name: key=value key=value …` (TOML values;
-    /// `key=none` removes a table such as `shifting`).
-    #[arg(long, default_value = "cases/variants.txt")]
-    pub file: PathBuf,
+    /// `key=none` removes a table such as `shifting`). Default: the shipped
+    /// `cases/variants.txt`, built in.
+    #[arg(long)]
+    pub file: Option<PathBuf>,
     /// Run only these variants (comma-separated names).
     #[arg(long, value_delimiter = ',')]
     pub only: Vec<String>,
@@ -60,8 +61,13 @@ pub fn parse_variants(file: &str, text: &str) -> Result<Vec<Variant>> {
             bail!("{file}:{}: expected `name: key=value …`, got `{line}`", k + 1);
         };
         let name = name.trim();
-        if name.is_empty() || name.contains(char::is_whitespace) {
-            bail!("{file}:{}: a variant name is one word, got `{name}`", k + 1);
+        // It names a folder inside `--out`: nothing that leads out of it.
+        let ok = |c: char| c.is_ascii_alphanumeric() || "-_.+".contains(c);
+        if name.is_empty() || !name.chars().all(ok) || name.chars().all(|c| c == '.') {
+            bail!(
+                "{file}:{}: a variant name is letters, digits, `-`, `_`, `.`, `+` (it names a folder), got `{name}`",
+                k + 1
+            );
         }
         if out.iter().any(|v| v.name == name) {
             bail!("{file}:{}: variant `{name}` given twice", k + 1);
@@ -225,8 +231,18 @@ fn num(x: Option<f64>) -> String {
 }
 
 pub fn run(args: &VariantsArgs) -> Result<()> {
-    let file = args.file.display().to_string();
-    let text = std::fs::read_to_string(&args.file).with_context(|| format!("cannot read {file}"))?;
+    let (file, text) = match &args.file {
+        Some(f) => {
+            let file = f.display().to_string();
+            let text = std::fs::read_to_string(f).with_context(|| format!("cannot read {file}"))?;
+            (file, text)
+        }
+        // Its scenes are built in: so is its list, wherever it runs.
+        None => (
+            "cases/variants.txt (built in)".to_string(),
+            include_str!("../../cases/variants.txt").to_string(),
+        ),
+    };
     let mut variants = parse_variants(&file, &text)?;
     if !args.only.is_empty() {
         for o in &args.only {
@@ -362,6 +378,13 @@ mod tests {
         assert!(e.contains("v.txt:1") && e.contains("key=value"), "{e}");
         let e = parse_variants("v.txt", "a:\na:\n").unwrap_err().to_string();
         assert!(e.contains("twice"), "{e}");
+        // A name is a folder inside --out: none that leads out of it.
+        for bad in ["..", ".", "a/b", "/tmp/x", "a\\b"] {
+            let e = parse_variants("v.txt", &format!("{bad}: shifting=none\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("v.txt:1") && e.contains("names a folder"), "{bad}: {e}");
+        }
     }
 
     #[test]

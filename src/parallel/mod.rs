@@ -47,6 +47,38 @@ impl Collective {
             message: message.into(),
         })
     }
+
+    /// Every rank's outcome of the same step (reading the scene, making the
+    /// output folder), made one: every rank goes on, or every rank stops
+    /// with an error the others reach together (one reduction; every rank
+    /// must call it). Rank 0 says why; another rank that failed where rank 0
+    /// did not says its own reason, and the rest that they stopped with it.
+    /// Without it, an error every rank met was printed once a rank and
+    /// mpirun's abort banner followed; one only some ranks met left the
+    /// others waiting in the next collective call.
+    pub fn agree<T>(session: &crate::petsc::Session, outcome: anyhow::Result<T>) -> anyhow::Result<T> {
+        if session.size() == 1 {
+            return outcome;
+        }
+        let rank = session.rank();
+        let failed = outcome.is_err();
+        // [any rank failed, rank 0 failed]
+        let mut flags = [f64::from(u8::from(failed)), f64::from(u8::from(failed && rank == 0))];
+        session.allreduce_max(&mut flags)?;
+        match outcome {
+            Ok(v) if flags[0] == 0.0 => Ok(v),
+            Err(e) if rank == 0 => Err(Collective::error(format!("{e:#}"))),
+            Err(e) if flags[1] == 0.0 => Err(Collective::error(format!("rank {rank}: {e:#}"))),
+            _ => Err(Collective::error(format!(
+                "rank {rank}: stopped with the other ranks ({} says why)",
+                if flags[1] > 0.0 {
+                    "rank 0"
+                } else {
+                    "the rank that failed"
+                }
+            ))),
+        }
+    }
 }
 
 impl std::fmt::Display for Collective {

@@ -338,18 +338,36 @@ fn check_options(options: &[String]) -> Result<()> {
             format!("PETSc options after `--` start with an option name such as -ksp_type: `{first}` is not one"),
         ));
     }
+    // PETSC_OPTIONS, which PETSc reads as if given first, by the same rules.
+    if let Ok(env) = std::env::var("PETSC_OPTIONS") {
+        let words: Vec<String> = env.split_whitespace().map(str::to_string).collect();
+        if let Some(first) = words.first().filter(|o| !o.starts_with('-')) {
+            return Err(Error::invalid(
+                "Session::init",
+                format!("PETSC_OPTIONS={env:?} starts with `{first}`, not an option name such as -ksp_type"),
+            ));
+        }
+        if words.iter().any(|w| w == "-options_file") {
+            check_options_files(&words, "PETSC_OPTIONS:")?;
+        }
+    }
+    check_options_files(options, "PETSc option")
+}
+
+/// Each `-options_file F` of `options` names a readable file.
+fn check_options_files(options: &[String], source: &str) -> Result<()> {
     for w in options.windows(2).filter(|w| w[0] == "-options_file") {
         if let Err(e) = std::fs::File::open(&w[1]) {
             return Err(Error::invalid(
                 "Session::init",
-                format!("PETSc option -options_file {}: cannot read it: {e}", w[1]),
+                format!("{source} -options_file {}: cannot read it: {e}", w[1]),
             ));
         }
     }
     if options.last().is_some_and(|o| o == "-options_file") {
         return Err(Error::invalid(
             "Session::init",
-            "PETSc option -options_file needs a file name after it",
+            format!("{source} -options_file needs a file name after it"),
         ));
     }
     Ok(())

@@ -53,6 +53,27 @@ impl PointOutcome {
     }
 }
 
+/// A point's run stopped by SIGINT, SIGTERM or SIGUSR1: the command stops,
+/// with the exit status a shell gives a job that signal stopped.
+#[derive(Debug)]
+pub struct PointInterrupted {
+    pub signal: i32,
+    pub command: String,
+}
+
+impl std::fmt::Display for PointInterrupted {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "`{}` was interrupted ({}): stopped there, the points after it not run",
+            self.command,
+            crate::petsc::interrupt::signal_name(self.signal)
+        )
+    }
+}
+
+impl std::error::Error for PointInterrupted {}
+
 /// Runs `mpsph run SCENE --out OUT --force --quiet ARGS -- PETSC` with this
 /// binary. A run that fails is an outcome, not an error; an error is only a
 /// run that could not be started or whose output cannot be read.
@@ -99,6 +120,14 @@ pub fn run_point(scene: &Path, out: &Path, args: &[String], petsc: &[String]) ->
             process_seconds,
             command,
         });
+    }
+    // A run a signal stopped (Ctrl-C reaches the whole process group): the
+    // study or comparison stops with it, rather than going on to the next.
+    let signal = output.status.code().map(|c| c - 128);
+    if let Some(signal) =
+        signal.filter(|s| crate::petsc::interrupt::is_stop_signal(*s) && stderr.contains("interrupted ("))
+    {
+        return Err(anyhow::Error::new(PointInterrupted { signal, command }));
     }
     let failure = failure_reason(&stderr, output.status);
     Ok(PointOutcome {
