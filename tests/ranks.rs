@@ -983,3 +983,44 @@ fn a_signal_under_mpirun_stops_every_rank_after_one_step_with_one_checkpoint() {
         same_state(a, b, &format!("{how}: resumed after step {step}"), l0);
     }
 }
+
+/// What every rank meets at the start (a scene value out of range, an
+/// unknown preconditioner) stops every rank together: rank 0 gives the
+/// reason once, the others that they stopped with it, and no rank aborts.
+#[test]
+fn a_start_every_rank_fails_stops_them_together_with_one_reason() {
+    let dir = scratch("ranks_bad_start");
+    let cases: [(&[&str], &[&str], &str); 2] = [
+        (&["--spacing", "-1"], &[], "must be a positive number"),
+        (&["--max-steps", "2"], &["--", "-pc_type", "nosuchpc"], "nosuchpc"),
+    ];
+    for (k, (args, petsc, reason)) in cases.into_iter().enumerate() {
+        let out = dir.join(format!("run{k}"));
+        let (ok, _, e) = run(mpirun(2)
+            .arg("run")
+            .arg(scene("dam_break"))
+            .args(args)
+            .args(["--quiet", "--out"])
+            .arg(&out)
+            .args(petsc));
+        assert!(!ok, "{args:?}: accepted");
+        assert_eq!(e.matches(reason).count(), 1, "{args:?}: the reason not once: {e}");
+        assert!(
+            e.contains("rank 1: stopped with the other ranks (rank 0 says why)"),
+            "{e}"
+        );
+        assert!(!e.contains("MPI_ABORT"), "{args:?}: a rank was aborted: {e}");
+        assert!(!out.exists(), "{args:?}: the output folder was made");
+    }
+}
+
+/// The commands that run on one process (their runs are child processes)
+/// refuse to start as several ranks, saying so once, and write nothing.
+#[test]
+fn one_process_commands_refuse_several_ranks() {
+    let out = scratch("ranks_one_process").join("kernels");
+    let (ok, _, e) = run(mpirun(2).args(["kernels", "--weight", "kondo", "--out"]).arg(&out));
+    assert!(!ok, "ran as two ranks");
+    assert_eq!(e.matches("start it without mpirun").count(), 1, "{e}");
+    assert!(!out.exists());
+}
