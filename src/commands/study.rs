@@ -150,6 +150,14 @@ pub fn run(args: &StudyArgs, petsc: &[String]) -> Result<()> {
             bail!("{what}: a value is given twice (each would be a run in the same folder)");
         }
     }
+    // A list no chosen method reads would be ignored without a word.
+    let isph = args.methods.contains(&MethodChoice::Isph);
+    if !args.kernels.is_empty() && !isph {
+        bail!("--kernels: no method of --methods uses a kernel (isph does; mps and isph-twin take --weights)");
+    }
+    if !args.weights.is_empty() && args.methods.iter().all(|&m| m == MethodChoice::Isph) {
+        bail!("--weights: no method of --methods uses an MPS weight (mps and isph-twin do; isph takes --kernels)");
+    }
     // What every point is given: checked once, not failed by every point.
     if let Some(t) = args.end.filter(|t| !(t.is_finite() && *t > 0.0)) {
         bail!("--end {t}: give a positive time in seconds");
