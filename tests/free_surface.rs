@@ -238,7 +238,9 @@ fn a_failed_run_writes_its_summary_with_status_and_diagnosis() {
     assert!(why.contains("NaN or Inf") && why.contains("step 5"), "{why}");
     assert!(err.contains("NaN or Inf"), "{err}");
     assert_eq!(s["failed_step"], 5);
-    assert_eq!(s["steps"], 5);
+    // Steps and time are the last good state's, as after a failed solve.
+    assert_eq!(s["steps"], 4);
+    assert_eq!(s["time"], s["last_good_time"]);
     // The metrics of the last good state are there.
     assert!(s["metrics"]["front_Z_last"].is_number(), "{s}");
 }

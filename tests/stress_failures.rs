@@ -476,25 +476,18 @@ fn explicit_viscosity_refuses_a_step_past_its_limit_and_implicit_has_none() {
 fn an_unknown_solver_type_is_refused_before_the_output_is_replaced() {
     let d = scratch("unknown-pc");
     let out = d.join("run");
-    let (ok, _, err) = run(mpsph()
-        .args(["run", "--spacing", "0.0146", "--max-steps", "2", "--quiet", "--out"])
-        .arg(&out));
+    // The built-in dam break, two steps at a/10, into `out`.
+    let coarse = |extra: &[&str]| {
+        run(mpsph()
+            .args(["run", "--spacing", "0.0146", "--max-steps", "2", "--quiet", "--out"])
+            .arg(&out)
+            .args(extra))
+    };
+    let (ok, _, err) = coarse(&[]);
     assert!(ok, "{err}");
     let before = std::fs::read(out.join("summary.json")).unwrap();
     let files = std::fs::read_dir(&out).unwrap().count();
-    let (ok, _, err) = run(mpsph()
-        .args([
-            "run",
-            "--spacing",
-            "0.0146",
-            "--max-steps",
-            "2",
-            "--quiet",
-            "--force",
-            "--out",
-        ])
-        .arg(&out)
-        .args(["--", "-pc_type", "nosuchpc"]));
+    let (ok, _, err) = coarse(&["--force", "--", "-pc_type", "nosuchpc"]);
     assert!(!ok, "ran with an unknown preconditioner");
     assert!(
         err.contains("nosuchpc") && err.contains("PETSc options of the pressure solve"),

@@ -581,20 +581,10 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         let rep = match stepped {
             Ok(r) => r,
             Err(e) => {
-                if let Some(rk) = ranks
-                    .as_mut()
-                    .filter(|_| e.downcast_ref::<parallel::Collective>().is_some())
-                {
-                    // Every rank failed this step together (a solve that did not
-                    // converge): rank 0 keeps the whole last good state, as for
-                    // a failed check below. (Any other error is one rank's and
-                    // aborts the others: no collective call here.)
-                    let mut good = Particles::default();
-                    rk.gather(session, &last_good, total, &mut good)?;
-                    if root {
-                        last_good = good;
-                    }
-                }
+                // Every rank failed this step together (a solve that did not
+                // converge): rank 0 keeps the whole last good state, as for a
+                // failed check below.
+                keep_whole_last_good(session, ranks.as_mut(), &e, (&mut last_good, total))?;
                 failure = Some(e.context(format!("step {} (t = {:.6e} s) failed", step + 1, t + dt)));
                 break;
             }
@@ -754,17 +744,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
             output = written_together(session, written, &format!("the output of step {step} (t = {t:.6e} s)"));
         }
         if let Err(e) = output {
-            if let Some(rk) = ranks
-                .as_mut()
-                .filter(|_| e.downcast_ref::<parallel::Collective>().is_some())
-            {
-                // Every rank stops here together: rank 0 keeps the whole last good state.
-                let mut good = Particles::default();
-                rk.gather(session, &last_good, total, &mut good)?;
-                if root {
-                    last_good = good;
-                }
-            }
+            keep_whole_last_good(session, ranks.as_mut(), &e, (&mut last_good, total))?;
             failure = Some(e);
             break;
         }
@@ -1209,6 +1189,26 @@ impl FrameWriter<'_> {
         };
         written_together(session, indexed.map(drop), &when)
     }
+}
+
+/// After an error every rank met together (`Collective`), rank 0's
+/// `last_good` becomes the whole last good state, gathered from the ranks'
+/// parts (`total` particles), for the failure's frame and checkpoint. Any
+/// other error is one rank's and aborts the others: no collective call then.
+fn keep_whole_last_good(
+    session: &Session,
+    ranks: Option<&mut Ranks>,
+    e: &anyhow::Error,
+    (last_good, total): (&mut Particles, usize),
+) -> Result<()> {
+    if let Some(rk) = ranks.filter(|_| e.downcast_ref::<parallel::Collective>().is_some()) {
+        let mut good = Particles::default();
+        rk.gather(session, last_good, total, &mut good)?;
+        if session.rank() == 0 {
+            *last_good = good;
+        }
+    }
+    Ok(())
 }
 
 /// What rank 0 alone could not write stops every rank after `when` (one

@@ -527,39 +527,51 @@ impl Geometry {
                 }
             }
         }
-        let mut bad: Option<(String, String)> = None;
-        if let Some((lo, hi)) = region_bounds(&self.fluid, d) {
-            self.sites(&lo, &hi, |x| {
-                if bad.is_some() || region_distance(&self.fluid, &x, d) > 0.0 {
-                    return;
-                }
-                let shape = self
-                    .fluid
-                    .iter()
-                    .position(|s| !s.subtracts() && s.distance(&x, d) <= 0.0)
-                    .unwrap_or(0);
-                let at = format!(
-                    "({:.6}, {:.6}{})",
-                    x.x,
-                    x.y,
-                    if d == 3 { format!(", {:.6}", x.z) } else { String::new() }
-                );
-                if self.container.is_some() && self.outside_container(&x) != Some(0.0) {
-                    bad = Some((
-                        format!("case.fluid[{shape}]"),
-                        format!("fluid at {at} lies outside the container's inside box (case.container)"),
-                    ));
-                } else if !self.solid.is_empty() && region_distance(&self.solid, &x, d) <= 0.0 {
-                    bad = Some((
-                        format!("case.fluid[{shape}]"),
-                        format!(
-                            "fluid at {at} lies inside a solid wall (case.solid): subtract the solid from the fluid"
-                        ),
-                    ));
-                }
-            });
+        let outside = |x: &Vec3| self.container.is_some() && self.outside_container(x) != Some(0.0);
+        let in_solid = |x: &Vec3| !self.solid.is_empty() && region_distance(&self.solid, x, d) <= 0.0;
+        match self.first_fluid_site(|x| outside(x) || in_solid(x)) {
+            Some((shape, x)) if outside(&x) => Err((
+                format!("case.fluid[{shape}]"),
+                format!(
+                    "fluid at {} lies outside the container's inside box (case.container)",
+                    self.site_text(&x)
+                ),
+            )),
+            Some((shape, x)) => Err((
+                format!("case.fluid[{shape}]"),
+                format!(
+                    "fluid at {} lies inside a solid wall (case.solid): subtract the solid from the fluid",
+                    self.site_text(&x)
+                ),
+            )),
+            None => Ok(()),
         }
-        bad.map_or(Ok(()), Err)
+    }
+
+    /// The first fluid site (lattice order) that `bad` accepts, with the
+    /// fluid shape holding it.
+    fn first_fluid_site(&self, bad: impl Fn(&Vec3) -> bool) -> Option<(usize, Vec3)> {
+        let d = self.d;
+        let (lo, hi) = region_bounds(&self.fluid, d)?;
+        let mut found = None;
+        self.sites(&lo, &hi, |x| {
+            if found.is_some() || region_distance(&self.fluid, &x, d) > 0.0 || !bad(&x) {
+                return;
+            }
+            let shape = self
+                .fluid
+                .iter()
+                .position(|s| !s.subtracts() && s.distance(&x, d) <= 0.0)
+                .unwrap_or(0);
+            found = Some((shape, x));
+        });
+        found
+    }
+
+    /// `(x, y)` or `(x, y, z)`, to the micrometre.
+    fn site_text(&self, x: &Vec3) -> String {
+        let c: Vec<String> = (0..self.d).map(|k| format!("{:.6}", x[k])).collect();
+        format!("({})", c.join(", "))
     }
 
     /// What lies outside the domain box `lo..hi` (`case.domain`), as (key,
@@ -579,30 +591,14 @@ impl Geometry {
         let out = |a: &Vec3, b: &Vec3| (0..d).any(|k| a[k] < lo[k] - tol || (k != top && b[k] > hi[k] + tol));
         // A site at the upper bound is outside (along a periodic axis it is its own image).
         let out_point = |x: &Vec3| (0..d).any(|k| x[k] < lo[k] || (k != top && x[k] >= hi[k]));
-        let mut bad: Option<(String, String)> = None;
-        if let Some((flo, fhi)) = region_bounds(&self.fluid, d) {
-            self.sites(&flo, &fhi, |x| {
-                if bad.is_some() || region_distance(&self.fluid, &x, d) > 0.0 || !out_point(&x) {
-                    return;
-                }
-                let shape = self
-                    .fluid
-                    .iter()
-                    .position(|s| !s.subtracts() && s.distance(&x, d) <= 0.0)
-                    .unwrap_or(0);
-                let at: Vec<String> = (0..d).map(|k| format!("{:.6}", x[k])).collect();
-                bad = Some((
-                    format!("case.fluid[{shape}]"),
-                    format!(
-                        "fluid at ({}) lies outside the domain (case.domain: {range}): \
-                         move the fluid or widen the domain",
-                        at.join(", ")
-                    ),
-                ));
-            });
-        }
-        if bad.is_some() {
-            return bad.map_or(Ok(()), Err);
+        if let Some((shape, x)) = self.first_fluid_site(out_point) {
+            return Err((
+                format!("case.fluid[{shape}]"),
+                format!(
+                    "fluid at {} lies outside the domain (case.domain: {range}): move the fluid or widen the domain",
+                    self.site_text(&x)
+                ),
+            ));
         }
         if let Some((clo, chi, walled)) = &self.container {
             // The walls' outer faces, `layers` spacings beyond each walled face.
