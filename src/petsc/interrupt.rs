@@ -66,12 +66,12 @@ pub fn requested() -> i32 {
     REQUESTED.load(Ordering::SeqCst)
 }
 
-/// "SIGINT" for 2: the name of one of the signals that ask for a stop.
 /// One of the signals a run stops at cleanly (SIGINT, SIGTERM, SIGUSR1).
 pub fn is_stop_signal(signum: i32) -> bool {
     SIGNALS.iter().any(|x| x.0 == signum)
 }
 
+/// "SIGINT" for 2: the name of one of the signals that ask for a stop.
 pub fn signal_name(signum: i32) -> &'static str {
     SIGNALS.iter().find(|x| x.0 == signum).map_or("a signal", |x| x.1)
 }

@@ -347,9 +347,7 @@ fn check_options(options: &[String]) -> Result<()> {
                 format!("PETSC_OPTIONS={env:?} starts with `{first}`, not an option name such as -ksp_type"),
             ));
         }
-        if words.iter().any(|w| w == "-options_file") {
-            check_options_files(&words, "PETSC_OPTIONS:")?;
-        }
+        check_options_files(&words, "PETSC_OPTIONS:")?;
     }
     check_options_files(options, "PETSc option")
 }

@@ -3,7 +3,7 @@
 //! `wall_layers` rows of fixed particles (the first carries pressure, the
 //! rest are dummies completing the support), and its initial velocity.
 
-use super::config::{Case, InitialPressure, InitialVelocity, Scene, Shape, Shapes};
+use super::config::{Case, DomainBox, InitialPressure, InitialVelocity, Scene, Shape, Shapes};
 use super::shapes::{point, Geometry};
 use crate::geometry::{Dim, Domain, Vec3};
 use crate::operators::particle_sets::SplitMix64;
@@ -264,6 +264,12 @@ fn initial_velocity(v: &InitialVelocity, x: &Vec3, d: usize) -> Vec3 {
 /// container with its walls (or all particles' box), widened on every side
 /// without a wall by the fluid's largest extent, and open above when there is
 /// gravity (spray flies over the box and falls back).
+/// A given domain has no top (its last axis, up) where gravity acts and
+/// that axis is not periodic: fluid may rise above `hi` there.
+pub fn open_above(b: &DomainBox, gravity: Vec3, d: usize) -> bool {
+    gravity.norm() > 0.0 && !b.periodic.iter().any(|a| a.index() == d - 1)
+}
+
 fn shapes_domain(c: &Shapes, geo: &Geometry, p: &Particles, gravity: Vec3) -> Domain {
     let d = geo.d;
     let dim = Dim::new(d).expect("validated");
@@ -274,7 +280,7 @@ fn shapes_domain(c: &Shapes, geo: &Geometry, p: &Particles, gravity: Vec3) -> Do
         }
         let (lo, hi) = (point(&b.lo), point(&b.hi));
         let dom = Domain::new(dim, lo, hi, periodic);
-        return if gravity.norm() > 0.0 && !periodic[d - 1] {
+        return if open_above(b, gravity, d) {
             dom.open_above()
         } else {
             dom

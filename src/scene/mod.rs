@@ -515,9 +515,7 @@ impl Scene {
                     Case::Shapes(c) => c.domain.as_ref(),
                     _ => None,
                 } {
-                    let d = geo.d;
-                    let periodic_top = b.periodic.iter().any(|a| a.index() == d - 1);
-                    let open_top = self.fluid.gravity.vector(d).norm() > 0.0 && !periodic_top;
+                    let open_top = build::open_above(b, self.fluid.gravity.vector(geo.d), geo.d);
                     geo.check_inside(&shapes::point(&b.lo), &shapes::point(&b.hi), open_top)
                         .map_err(|(key, message)| err(&key, message))?;
                 }
