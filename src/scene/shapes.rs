@@ -429,6 +429,23 @@ impl Geometry {
         planes
     }
 
+    /// The container with its walls: its inside box grown by `layers`
+    /// spacings beyond each walled face.
+    fn walls_box(&self) -> Option<(Vec3, Vec3)> {
+        let (lo, hi, walled) = self.container.as_ref()?;
+        let t = self.layers as f64 * self.l0;
+        let (mut a, mut b) = (*lo, *hi);
+        for k in 0..self.d {
+            if walled[2 * k] {
+                a[k] -= t;
+            }
+            if walled[2 * k + 1] {
+                b[k] += t;
+            }
+        }
+        Some((a, b))
+    }
+
     /// Every particle: the fluid (sites of the fluid region), then the
     /// container's walls, then the solids', each in lattice order.
     pub fn fill(&self, mut f: impl FnMut(Kind, Vec3)) {
@@ -441,16 +458,7 @@ impl Geometry {
                 }
             });
         }
-        if let Some((lo, hi, walled)) = &self.container {
-            let (mut a, mut b) = (*lo, *hi);
-            for k in 0..d {
-                if walled[2 * k] {
-                    a[k] -= t;
-                }
-                if walled[2 * k + 1] {
-                    b[k] += t;
-                }
-            }
+        if let Some((a, b)) = self.walls_box() {
             // Whole cells only (a site's cell inside `[a, b]`): the outer
             // layer ends at `t`, and a wall stops a whole cell below an open face.
             let half = Vec3::from_element(0.5 * l0);
@@ -600,18 +608,7 @@ impl Geometry {
                 ),
             ));
         }
-        if let Some((clo, chi, walled)) = &self.container {
-            // The walls' outer faces, `layers` spacings beyond each walled face.
-            let t = self.layers as f64 * self.l0;
-            let (mut wlo, mut whi) = (*clo, *chi);
-            for k in 0..d {
-                if walled[2 * k] {
-                    wlo[k] -= t;
-                }
-                if walled[2 * k + 1] {
-                    whi[k] += t;
-                }
-            }
+        if let Some((wlo, whi)) = self.walls_box() {
             if out(&wlo, &whi) {
                 return Err((
                     "case.container".into(),
