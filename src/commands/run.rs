@@ -750,7 +750,7 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
         }
         progress.update(step as u64, t, dt);
         if stop[0] > 0.0 {
-            progress.finish(step as u64, t);
+            progress.stopped(step as u64, t);
             if let Some(ts) = series.take() {
                 ts.finish()?;
             }
@@ -773,7 +773,11 @@ pub fn run(session: &Session, args: &RunArgs) -> Result<RunResult> {
             rk.release(&mut whole);
         }
     }
-    progress.finish(step as u64, t);
+    if failure.is_some() {
+        progress.stopped(step as u64, t);
+    } else {
+        progress.finish(step as u64, t);
+    }
     let wall = wall0.elapsed().as_secs_f64();
     if let Some(ts) = series {
         // After a failure the run reports it, whatever the series' last write does.

@@ -128,13 +128,23 @@ impl<W: Write> Progress<W> {
 
     /// Prints the final state and ends the bar's line.
     pub fn finish(&mut self, step: u64, t: f64) {
+        self.end("done", step, t)
+    }
+
+    /// As [`Progress::finish`], for a run that stopped before its end (a
+    /// failure, a signal): its line says so, not "done".
+    pub fn stopped(&mut self, step: u64, t: f64) {
+        self.end("stopped", step, t)
+    }
+
+    fn end(&mut self, how: &str, step: u64, t: f64) {
         if self.mode == ProgressMode::Off {
             return;
         }
         let wall = self.started.elapsed().as_secs_f64();
         let steps = step.saturating_sub(self.first_step.unwrap_or(step));
         let line = format!(
-            "done: step {step}, t {}, {} wall, {:.1} steps/s",
+            "{how}: step {step}, t {}, {} wall, {:.1} steps/s",
             self.time(t),
             format_duration(wall),
             steps as f64 / wall.max(1e-9)
@@ -272,6 +282,15 @@ mod tests {
         assert!(out.contains("[######------------------]  25.0%  t 0.5000/2.0000  step 50  dt 1.00e-2  100.0 steps/s"));
         p.finish(100, 1.0);
         assert!(text(&p).ends_with("\x1b[K\n"));
+        assert!(text(&p).contains("\rdone: step 100"));
+    }
+
+    #[test]
+    fn a_run_that_stopped_says_so_not_done() {
+        let mut p = Progress::to_writer(Vec::new(), ProgressMode::Lines, 0.0, 1.0);
+        p.stopped(0, 0.0);
+        let out = text(&p);
+        assert!(out.starts_with("stopped: step 0") && !out.contains("done"), "{out:?}");
     }
 
     #[test]
