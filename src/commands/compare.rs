@@ -66,15 +66,11 @@ pub fn parse_solvers(path: &Path, text: &str) -> Result<Vec<OptionSet>> {
             bail!("{}: expected `name: PETSc options`, found `{line}`", at());
         };
         let name = name.trim();
-        let ok = |c: char| c.is_ascii_alphanumeric() || "-_.+".contains(c);
-        if name.is_empty() || !name.chars().all(ok) {
+        if !crate::study::point::is_folder_name(name) {
             bail!(
-                "{}: the set name `{name}` must be letters, digits, `-`, `_`, `.`, `+` (it names a folder)",
+                "{}: the set name `{name}` must be letters, digits, `-`, `_`, `.`, `+`, not only dots (it names a folder)",
                 at()
             );
-        }
-        if name.chars().all(|c| c == '.') {
-            bail!("{}: the set name `{name}` cannot name a folder", at());
         }
         // Each set's runs go in a folder of its name, beside the comparison's own files.
         if ["compare.md", "compare.csv"].contains(&name) || name.starts_with("plot_") {

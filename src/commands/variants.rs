@@ -62,8 +62,7 @@ pub fn parse_variants(file: &str, text: &str) -> Result<Vec<Variant>> {
         };
         let name = name.trim();
         // It names a folder inside `--out`: nothing that leads out of it.
-        let ok = |c: char| c.is_ascii_alphanumeric() || "-_.+".contains(c);
-        if name.is_empty() || !name.chars().all(ok) || name.chars().all(|c| c == '.') {
+        if !crate::study::point::is_folder_name(name) {
             bail!(
                 "{file}:{}: a variant name is letters, digits, `-`, `_`, `.`, `+` (it names a folder), got `{name}`",
                 k + 1

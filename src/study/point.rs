@@ -238,6 +238,14 @@ pub fn read_steps(path: &Path) -> Result<Vec<StepRow>> {
     Ok(rows)
 }
 
+/// A name given to name a folder inside an output folder as it is (a
+/// comparison's set, a variant): letters, digits, `-`, `_`, `.`, `+`, and
+/// not only dots, so nothing that leads out of it.
+pub fn is_folder_name(name: &str) -> bool {
+    let ok = |c: char| c.is_ascii_alphanumeric() || "-_.+".contains(c);
+    !name.is_empty() && name.chars().all(ok) && !name.chars().all(|c| c == '.')
+}
+
 /// A folder name from a label: letters, digits, `-`, `_`, `.`; others become `_`.
 pub fn slug(label: &str) -> Result<PathBuf> {
     let s: String = label
